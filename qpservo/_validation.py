@@ -1,0 +1,54 @@
+"""Argument checks shared by the public functions (not part of the public API)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import NonFiniteError, ShapeError
+
+FloatArray = NDArray[np.float64]
+
+
+def _shape_text(shape: Sequence[int | str | None]) -> str:
+    parts = ["N" if s is None else str(s) for s in shape]
+    return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+
+
+def as_float_array(
+    value: ArrayLike,
+    name: str,
+    shape: Sequence[int | None],
+    *,
+    units: str = "",
+    finite: bool = True,
+) -> FloatArray:
+    """Return ``value`` as a float64 array of the given shape, or raise a named error.
+
+    ``None`` in ``shape`` accepts any length along that axis.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        unit_text = f" {units}" if units else ""
+        raise ShapeError(f"{name}: expected a numeric array of shape {_shape_text(shape)}{unit_text}, got {value!r}") from exc
+    ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape, strict=False))
+    if not ok:
+        unit_text = f" {units}" if units else ""
+        raise ShapeError(f"{name}: expected shape {_shape_text(shape)}{unit_text}, got {arr.shape}")
+    if finite and not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name}: expected finite values, got NaN or inf in {np.array2string(arr, threshold=12)}")
+    return arr
+
+
+def as_finite_float(value: float, name: str, *, units: str = "") -> float:
+    """Return ``value`` as a finite float, or raise a named error."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name}: expected a number{' in ' + units if units else ''}, got {value!r}") from exc
+    if not np.isfinite(out):
+        raise NonFiniteError(f"{name}: expected a finite number{' in ' + units if units else ''}, got {out}")
+    return out
