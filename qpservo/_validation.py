@@ -33,7 +33,9 @@ def as_float_array(
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         unit_text = f" {units}" if units else ""
-        raise ShapeError(f"{name}: expected a numeric array of shape {_shape_text(shape)}{unit_text}, got {value!r}") from exc
+        raise ShapeError(
+            f"{name}: expected a numeric array of shape {_shape_text(shape)}{unit_text}, got {value!r}"
+        ) from exc
     ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape, strict=False))
     if not ok:
         unit_text = f" {units}" if units else ""

@@ -1,0 +1,317 @@
+"""The closed servo loop of the 2016 experiments, for any step solver.
+
+Each step k: move the marker to pose k, measure the tracked points' pixels, form the error
+``dU = gain · (target − pixels)`` and ``Z``, get the step bounds for ``(dt, tau)``, solve, and apply
+``dq`` to a kinematic robot. The loop is the same for every solver, so runs differ only in the
+solver. Measurement (projection here; rendering and detection in :mod:`qpservo.vision`) and a target
+motion estimate (feed-forward) plug in through small protocols.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from os import PathLike
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validation import FloatArray, as_finite_float, as_float_array
+from .bounds import _bounds_unchecked, motion_time
+from .camera import Camera, _interaction
+from .errors import ShapeError, TimingError
+from .robot import Robot
+from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
+from .solvers.base import StepSolver
+from .task import Depth
+from .trace import Trace
+
+__all__ = ["Measurement", "MeasurementSource", "ProjectedPoints", "TargetMotionEstimate", "simulate"]
+
+Tau = float | Literal["measured"]
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """What a measurement source saw at one step.
+
+    Attributes
+    ----------
+    pixels
+        ``(N, 2)`` measured pixels [px], or None when the points were not found.
+    depths
+        ``(N,)`` true depths [m] where the source knows them (projection), else None.
+    elapsed
+        Time spent measuring [s] (detection time); part of tau when tau is measured.
+    reason
+        Why the points were not found (empty when found).
+    """
+
+    pixels: FloatArray | None
+    depths: FloatArray | None
+    elapsed: float = 0.0
+    reason: str = ""
+
+
+class MeasurementSource(Protocol):
+    """Gives the tracked points' pixels for a camera pose and a marker pose."""
+
+    def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
+        """Measure ``points`` ``(N, 3)`` [m, Marker frame] on the marker at ``marker_pose`` (4, 4)
+        as seen from ``camera_pose`` (4, 4, world-from-optical-frame)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget state between runs (tracking windows, last detection)."""
+        ...
+
+
+class ProjectedPoints:
+    """The exact projection of the points (the 2016 simulation's measurement).
+
+    Parameters
+    ----------
+    camera
+        The camera intrinsics.
+    margin
+        A point closer than this to the image border [px], or behind the camera, is lost.
+    """
+
+    def __init__(self, camera: Camera, *, margin: float = 0.0) -> None:
+        self.camera = camera
+        self.margin = float(margin)
+
+    def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
+        """Project ``points`` (N, 3) [m, Marker frame]; lost if any is outside the image or behind."""
+        world = points @ marker_pose[:3, :3].T + marker_pose[:3, 3]
+        pc = (world - camera_pose[:3, 3]) @ camera_pose[:3, :3]
+        ok = self.camera.visible(pc, margin=self.margin)
+        if not ok.all():
+            bad = np.flatnonzero(~ok).tolist()
+            return Measurement(None, None, reason=f"points {bad} outside the image or behind the camera")
+        uv, z = self.camera.project(pc)
+        return Measurement(uv, z)
+
+    def reset(self) -> None:
+        """No state."""
+
+
+class TargetMotionEstimate(Protocol):
+    """Predicts the points' pixel motion over the next period (feed-forward); added to the error."""
+
+    def predict(self, k: int, pixels: FloatArray) -> FloatArray:
+        """``(N, 2)`` predicted pixel motion [px] at step ``k`` from the measured ``pixels`` (N, 2)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget state between runs."""
+        ...
+
+
+def _resolve_sequence(sequence: str | PathLike[str] | ArrayLike) -> tuple[FloatArray, str]:
+    if isinstance(sequence, (str, PathLike)):
+        return load_sequence(sequence), str(sequence)
+    poses = as_float_array(sequence, "sequence", (None, 4, 4), units="[m] (world-from-marker poses)")
+    if poses.shape[0] == 0:
+        raise ShapeError("sequence: expected at least one pose")
+    return poses, "array"
+
+
+def simulate(
+    robot: Robot,
+    camera: Camera,
+    sequence: str | PathLike[str] | ArrayLike,
+    points: int | ArrayLike,
+    *,
+    solver: StepSolver,
+    dt: float,
+    tau: Tau = 0.0,
+    gain: float = 1.0,
+    depth: Depth = 0.5,
+    q0: ArrayLike | None = None,
+    marker_start: ArrayLike | None = None,
+    measurement: MeasurementSource | None = None,
+    feedforward: TargetMotionEstimate | None = None,
+    max_steps: int | None = None,
+) -> Trace:
+    """Run the servo loop along a marker sequence.
+
+    Parameters
+    ----------
+    robot, camera
+        The arm (kinematic: ``q ← q + dq``) and its camera.
+    sequence
+        ``"slow"``, ``"medium"``, ``"fast"``, a motion file's path, or ``(K, 4, 4)`` marker poses.
+    points
+        ``1``, ``3``, ``4`` or ``(N, 3)`` points in the Marker frame [m] (:func:`marker_points`).
+    solver
+        Any step solver (``PseudoInverse``, ``QP``, ...); reset at the start of the run.
+    dt
+        Control period [s] (one sequence line a period).
+    tau
+        Compute time: seconds (modelled, deterministic) or ``"measured"`` (each step's own
+        wall-clock time of measurement, task and solve, as in 2016). With ``"measured"`` the bounds
+        use the time spent so far in the step plus the previous solve time; the velocity check uses
+        the step's actual time.
+    gain
+        λ in ``dU = λ (target − pixels)``, > 0.
+    depth
+        Depth in the interaction matrix: a fixed number [m] (0.5 reproduces the report) or
+        ``"true"`` (each point's depth as measured).
+    q0
+        Start configuration [rad]; default ``robot.home``. Must lie within the limits.
+    marker_start
+        ``(4, 4)`` marker pose defining the target pixels; default the workcell's starting pose.
+    measurement
+        Measurement source; default :class:`ProjectedPoints`.
+    feedforward
+        Target motion estimate added to the error; default none.
+    max_steps
+        Stop after this many steps.
+
+    Returns
+    -------
+    Trace
+        The run, step by step; ``trace.summary()`` for its figures.
+
+    Raises
+    ------
+    TimingError
+        If ``dt <= tau`` (modelled) or ``dt <= 0``.
+    JointLimitError
+        If ``q0`` is outside the position limits.
+    """
+    poses, seq_name = _resolve_sequence(sequence)
+    if max_steps is not None:
+        poses = poses[: int(max_steps)]
+    pts = marker_points(points)
+    n_pts = pts.shape[0]
+    d = as_finite_float(dt, "dt", units="s")
+    measured_tau = isinstance(tau, str)
+    if measured_tau and tau != "measured":
+        raise TimingError(f'tau: expected a compute time in seconds or "measured", got {tau!r}')
+    tau_model = 0.0 if measured_tau else as_finite_float(tau, "tau", units="s")  # type: ignore[arg-type]
+    motion_time(d, tau_model)
+    lam = as_finite_float(gain, "gain")
+    if lam <= 0.0:
+        raise ShapeError(f"gain: expected a gain > 0, got {lam}")
+    fixed_depth: float | None = None
+    if isinstance(depth, str):
+        if depth != "true":
+            raise ShapeError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
+    else:
+        fixed_depth = as_finite_float(depth, "depth", units="m")
+        if fixed_depth <= 0.0:
+            raise ShapeError(f'depth: expected a depth > 0 m or "true", got {fixed_depth}')
+    q = robot.check_within_limits(robot.home if q0 is None else q0, name="q0").copy()
+    start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))
+    source: MeasurementSource = ProjectedPoints(camera) if measurement is None else measurement
+    source.reset()
+    solver.reset()
+    if feedforward is not None:
+        feedforward.reset()
+
+    R, t, _ = robot.camera_kinematics(q)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    first = source.measure(T, start, pts)
+    if first.pixels is None:
+        raise ShapeError(f"marker_start: the points are not visible from q0 ({first.reason})")
+    target = first.pixels.copy()
+
+    K, n = poses.shape[0], robot.n
+    q_log = np.empty((K, n))
+    dq_log = np.zeros((K, n))
+    errors = np.full((K, n_pts), np.nan)
+    pixels_log = np.full((K, n_pts, 2), np.nan)
+    tau_log = np.zeros(K)
+    solve_log = np.zeros(K)
+    status = np.empty(K, dtype=object)
+    active = np.zeros(K, dtype=np.int64)
+    lost = np.zeros(K, dtype=bool)
+    q_min, q_max, v_max = robot.q_min, robot.q_max, robot.v_max
+    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
+    depth_vec = None if fixed_depth is None else np.full(n_pts, fixed_depth)
+    last_solve = 0.0
+    for k in range(K):
+        t0 = time.perf_counter()
+        R, t, J = robot.camera_kinematics(q)
+        T[:3, :3], T[:3, 3] = R, t
+        m = source.measure(T, poses[k], pts)
+        if m.pixels is None:
+            lost[k] = True
+            status[k] = "lost"
+            q_log[k] = q
+            tau_log[k] = (time.perf_counter() - t0) if measured_tau else tau_model
+            continue
+        uv = m.pixels
+        pixels_log[k] = uv
+        err = target - uv
+        errors[k] = np.hypot(err[:, 0], err[:, 1])
+        if feedforward is not None:
+            err = err + feedforward.predict(k, uv)
+        dU = lam * err.reshape(-1)
+        z = depth_vec if depth_vec is not None else m.depths
+        if z is None:
+            raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
+        Z = _interaction(fx, fy, cx, cy, uv, z) @ J
+        if measured_tau:
+            tau_est = time.perf_counter() - t0 + m.elapsed + last_solve
+            if tau_est >= d:
+                status[k] = "overrun"
+                q_log[k] = q
+                tau_log[k] = tau_est
+                continue
+        else:
+            tau_est = tau_model
+        vel = v_max * (d - tau_est)
+        lb = np.maximum(-vel, np.minimum(q_min - q, 0.0))
+        ub = np.minimum(vel, np.maximum(q_max - q, 0.0))
+        step = solver.solve(Z, dU, _bounds_unchecked(lb, ub, -vel, vel))
+        q = q + step.dq
+        q_log[k] = q
+        dq_log[k] = step.dq
+        solve_log[k] = step.solve_time
+        last_solve = step.solve_time
+        status[k] = step.status.value
+        active[k] = step.active_bounds
+        tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
+
+    tool = np.empty((K, 6))
+    for k in range(K):
+        P = robot.tool_pose(q_log[k])
+        tool[k, :3] = P[:3, 3]
+        tool[k, 3:] = rpy_from_rotation(P[:3, :3])
+    span = d - tau_log
+    params = {
+        "robot": robot.name,
+        "sequence": seq_name,
+        "points": n_pts,
+        "solver": getattr(solver, "name", type(solver).__name__),
+        "dt": d,
+        "tau": "measured" if measured_tau else tau_model,
+        "gain": lam,
+        "depth": "true" if fixed_depth is None else fixed_depth,
+    }
+    return Trace(
+        t=np.arange(K) * d,
+        q=q_log,
+        dq=dq_log,
+        joint_velocity=dq_log / span[:, None],
+        tool_pose=tool,
+        errors=errors,
+        pixels=pixels_log,
+        target=target,
+        tau=tau_log,
+        solve_time=solve_log,
+        status=status.astype(str),
+        active_bounds=active,
+        lost=lost,
+        q0=np.asarray(robot.home if q0 is None else q0, dtype=float).copy(),
+        v_max=np.asarray(v_max).copy(),
+        q_min=np.asarray(q_min).copy(),
+        q_max=np.asarray(q_max).copy(),
+        dt=d,
+        params=params,
+    )

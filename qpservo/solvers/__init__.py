@@ -1,0 +1,35 @@
+"""Step solvers: ``solver.solve(Z, dU, bounds) -> Step``.
+
+- :class:`PseudoInverse` — the 2016 baseline (least-norm step, then saturation).
+- :class:`DampedLeastSquares` — damped least squares, then saturation.
+- :class:`QP` — qpservo's controller: a bounded least-squares QP on a real QP backend.
+"""
+
+from __future__ import annotations
+
+from .backends import BackendResult, QPBackend, available_backends, make_backend
+from .base import Step, StepSolver, StepStatus, task_objective
+from .pinv import DampedLeastSquares, PseudoInverse, least_norm_step, saturate
+from .problem import LinearInequality, QPProblem, QuadraticTerm, build_qp, regularization_weight
+from .qp import QP
+
+__all__ = [
+    "QP",
+    "BackendResult",
+    "DampedLeastSquares",
+    "LinearInequality",
+    "PseudoInverse",
+    "QPBackend",
+    "QPProblem",
+    "QuadraticTerm",
+    "Step",
+    "StepSolver",
+    "StepStatus",
+    "available_backends",
+    "build_qp",
+    "least_norm_step",
+    "make_backend",
+    "regularization_weight",
+    "saturate",
+    "task_objective",
+]

@@ -1,0 +1,87 @@
+"""QP backends: one module per solver, behind one small interface.
+
+Direct backends keep a persistent solver workspace, set up once and then updated and warm-started
+each step: ``"daqp"`` (dual active set), ``"proxqp"`` (ProxSuite's dense ProxQP with box
+constraints), ``"osqp"`` (OSQP, ADMM). Any other solver that ``qpsolvers`` has installed is reached
+by its qpsolvers name (``"clarabel"``, ``"quadprog"``, ...) or, for any solver, by
+``"qpsolvers:NAME"`` (one-shot calls through qpsolvers, no persistent workspace).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ...errors import UnknownBackendError
+from .base import BackendResult, QPBackend
+
+__all__ = ["BackendResult", "QPBackend", "available_backends", "make_backend"]
+
+
+def _daqp(tolerance: float) -> QPBackend:
+    from .daqp import DaqpBackend
+
+    return DaqpBackend(tolerance=tolerance)
+
+
+def _proxqp(tolerance: float) -> QPBackend:
+    from .proxqp import ProxqpBackend
+
+    return ProxqpBackend(tolerance=tolerance)
+
+
+def _osqp(tolerance: float) -> QPBackend:
+    from .osqp import OsqpBackend
+
+    return OsqpBackend(tolerance=tolerance)
+
+
+_DIRECT: dict[str, tuple[str, Callable[[float], QPBackend]]] = {
+    "daqp": ("daqp", _daqp),
+    "proxqp": ("proxsuite", _proxqp),
+    "osqp": ("osqp", _osqp),
+}
+
+
+def _qpsolvers_names() -> list[str]:
+    try:
+        import qpsolvers
+    except ImportError:  # pragma: no cover - qpsolvers is a dependency
+        return []
+    return sorted(qpsolvers.available_solvers)
+
+
+def _importable(module: str) -> bool:
+    from importlib.util import find_spec
+
+    return find_spec(module) is not None
+
+
+def available_backends() -> list[str]:
+    """Names accepted by ``QP(backend=...)`` on this machine: direct backends, then qpsolvers ones."""
+    names = [name for name, (module, _) in _DIRECT.items() if _importable(module)]
+    names += [s for s in _qpsolvers_names() if s not in names]
+    names += [f"qpsolvers:{s}" for s in _qpsolvers_names()]
+    return names
+
+
+def make_backend(name: str, *, tolerance: float) -> QPBackend:
+    """Create the backend called ``name`` (see :func:`available_backends`).
+
+    Raises
+    ------
+    UnknownBackendError
+        If ``name`` is not known or its package is not installed; the message lists what is.
+    """
+    if not isinstance(name, str):
+        raise UnknownBackendError(f"backend: expected a backend name (str), got {name!r}")
+    key = name.strip().lower()
+    if key in _DIRECT and _importable(_DIRECT[key][0]):
+        return _DIRECT[key][1](tolerance)
+    solver = key.split(":", 1)[1] if key.startswith("qpsolvers:") else key
+    if solver in _qpsolvers_names():
+        from .generic import QpsolversBackend
+
+        return QpsolversBackend(solver, tolerance=tolerance)
+    raise UnknownBackendError(
+        f"backend: unknown QP backend {name!r}; available here: {', '.join(available_backends())}"
+    )

@@ -1,0 +1,111 @@
+"""The step-solver interface: ``solver.solve(Z, dU, bounds) -> Step``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .._validation import FloatArray, as_float_array
+from ..bounds import Bounds
+from ..errors import BoundsError, ShapeError
+
+__all__ = ["Step", "StepSolver", "StepStatus", "check_problem", "count_active", "task_objective"]
+
+#: Distance from a bound [rad] within which a joint counts as on that bound.
+ACTIVE_TOL = 1e-9
+
+
+class StepStatus(str, Enum):
+    """How a step came about."""
+
+    OPTIMAL = "optimal"
+    """Solved exactly as posed (a QP optimum, or an unsaturated pseudo-inverse step)."""
+    SATURATED = "saturated"
+    """A pseudo-inverse step that was scaled or clipped to the velocity box."""
+    PROJECTED = "projected"
+    """A QP answer that overshot a bound by more than the tolerance and was projected back."""
+    FALLBACK = "fallback"
+    """The backend failed or returned garbage; the clipped baseline step was used instead."""
+    UNBOUNDED = "unbounded"
+    """A pseudo-inverse step with saturation ``"none"``: bounds were ignored on purpose."""
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One joint step and how it was found.
+
+    Attributes
+    ----------
+    dq
+        ``(n,)`` joint step [rad], always finite.
+    status
+        A :class:`StepStatus`.
+    solve_time
+        Wall-clock time of ``solve`` [s].
+    objective
+        Task error ``½‖Z dq − dU‖²`` [px²] of the returned step (without regularisation).
+    active_bounds
+        Number of joints on a bound of the box ``[lb, ub]`` (within 1e-9 rad).
+    saturated
+        Whether a baseline step was scaled or clipped.
+    fallback
+        Whether the solver fell back to the clipped baseline.
+    iterations
+        Backend iterations (0 where not applicable).
+    message
+        Human-readable detail (why it fell back, what was projected); empty when optimal.
+    """
+
+    dq: FloatArray
+    status: StepStatus
+    solve_time: float
+    objective: float
+    active_bounds: int
+    saturated: bool = False
+    fallback: bool = False
+    iterations: int = 0
+    message: str = ""
+
+
+@runtime_checkable
+class StepSolver(Protocol):
+    """Anything that turns ``(Z, dU, bounds)`` into a :class:`Step`."""
+
+    name: str
+
+    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """Choose ``dq`` for the image Jacobian ``Z`` (2N, n) [px/rad] and pixel error ``dU`` (2N,) [px]."""
+        ...
+
+    def reset(self) -> None:
+        """Forget warm-start state (call between independent runs)."""
+        ...
+
+
+def check_problem(Z: object, dU: object, bounds: object) -> tuple[FloatArray, FloatArray]:
+    """Validate a step problem, returning ``Z`` and ``dU`` as float arrays.
+
+    Raises ``ShapeError``/``NonFiniteError`` naming the argument, or ``BoundsError`` if
+    ``bounds`` does not match ``Z``'s columns.
+    """
+    Za = as_float_array(Z, "Z", (None, None), units="[px/rad]")
+    dUa = as_float_array(dU, "dU", (Za.shape[0],), units="[px]")
+    if not isinstance(bounds, Bounds):
+        raise ShapeError(f"bounds: expected a qpservo.Bounds, got {type(bounds).__name__}")
+    if bounds.n != Za.shape[1]:
+        raise BoundsError(f"bounds: expected bounds for {Za.shape[1]} joints (the columns of Z), got {bounds.n}")
+    return Za, dUa
+
+
+def task_objective(Z: FloatArray, dU: FloatArray, dq: FloatArray) -> float:
+    """``½‖Z dq − dU‖²`` [px²]."""
+    r = Z @ dq - dU
+    return 0.5 * float(r @ r)
+
+
+def count_active(dq: FloatArray, bounds: Bounds, *, tol: float = ACTIVE_TOL) -> int:
+    """Number of joints within ``tol`` of ``lb`` or ``ub``."""
+    return int(np.count_nonzero((dq <= bounds.lb + tol) | (dq >= bounds.ub - tol)))

@@ -1,0 +1,190 @@
+"""The 2016 baseline: the least-norm (pseudo-inverse) step, saturated after the fact.
+
+``dq = Zᵀ (Z Zᵀ)⁻¹ dU``, then, because the step ignores the robot's limits, it is cut back to the
+velocity box ``±v_max (dt − tau)``: ``"scale"`` divides the whole step by its largest
+``|dq_i| / (v_max,i (dt − tau))`` when that exceeds 1 (the 2016 report's method, which keeps the
+direction), ``"clip"`` clips each joint on its own, ``"none"`` leaves it alone.  Position limits are
+not known to the baseline: a run counts how often it violates them.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+
+from .._validation import FloatArray, as_finite_float
+from ..bounds import Bounds
+from ..errors import ShapeError
+from .base import Step, StepStatus, check_problem, count_active, task_objective
+
+__all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate"]
+
+Saturation = Literal["scale", "clip", "none"]
+_SATURATIONS = ("scale", "clip", "none")
+
+#: Relative residual above which the normal-equations solve is replaced by an SVD solve.
+_RESIDUAL_TOL = 1e-7
+
+
+def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> FloatArray:
+    """The least-norm least-squares step ``Zᵀ (Z Zᵀ + damping² I)⁻¹ dU``.
+
+    Uses the ``2N × 2N`` normal equations when they are well posed (fast), and an SVD
+    least-squares solve (``numpy.linalg.lstsq``, the minimum-norm least-squares answer) when
+    ``Z Zᵀ`` is singular or the solve is inaccurate, so the answer is sound for any ``Z``
+    (rank-deficient, zero).
+
+    Parameters
+    ----------
+    Z
+        ``(2N, n)`` image Jacobian [px/rad].
+    dU
+        ``(2N,)`` pixel error [px].
+    damping
+        Damping ``λ`` [px/rad], ``>= 0``.
+
+    Returns
+    -------
+    ``(n,)`` step [rad], finite.
+    """
+    m = Z.shape[0]
+    G = Z @ Z.T
+    if damping:
+        G.flat[:: m + 1] += damping * damping
+    try:
+        dq = Z.T @ np.linalg.solve(G, dU)
+        if damping or not np.isfinite(dq).all():
+            ok = bool(np.isfinite(dq).all())
+        else:
+            r = Z @ dq - dU
+            ok = float(r @ r) <= (_RESIDUAL_TOL * _RESIDUAL_TOL) * float(dU @ dU)
+    except np.linalg.LinAlgError:
+        ok = False
+    if ok:
+        return dq
+    if damping:
+        A = np.vstack((Z, damping * np.eye(Z.shape[1])))
+        b = np.concatenate((dU, np.zeros(Z.shape[1])))
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.linalg.lstsq(Z, dU, rcond=None)[0]
+
+
+def saturate(dq: FloatArray, lb: FloatArray, ub: FloatArray, method: Saturation) -> tuple[FloatArray, bool]:
+    """Saturate a step against the box ``[lb, ub]`` (``lb <= 0 <= ub`` expected).
+
+    Returns the step and whether it was changed.  ``"scale"`` keeps the direction; a joint whose
+    box has no room in the step's direction makes the scaled step 0.
+    """
+    if method == "none":
+        return dq, False
+    if method == "clip":
+        out = np.minimum(np.maximum(dq, lb), ub)
+        return out, bool((out != dq).any())
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dq > 0.0, dq / ub, np.where(dq < 0.0, dq / lb, 0.0))
+    ratio = np.where(np.isnan(ratio), np.inf, ratio)
+    worst = float(ratio.max()) if ratio.size else 0.0
+    if worst <= 1.0:
+        return dq, False
+    if not np.isfinite(worst):
+        out = np.minimum(np.maximum(np.zeros_like(dq), lb), ub)
+        return out, True
+    # Dividing can land one ulp outside the box: clip that rounding away.
+    out = np.minimum(np.maximum(dq / worst, lb), ub)
+    return out, True
+
+
+class PseudoInverse:
+    """The 2016 baseline step: least-norm pseudo-inverse, then saturation to the velocity box.
+
+    Parameters
+    ----------
+    saturation
+        ``"scale"`` (the report's method: scale the whole step), ``"clip"`` (clip each joint) or
+        ``"none"`` (ignore the bounds; status ``unbounded``).
+
+    Notes
+    -----
+    Saturates against ``bounds.velocity_lb/velocity_ub`` only, as in 2016: it does not know the
+    position limits, so its steps can leave ``[bounds.lb, bounds.ub]``.
+    """
+
+    def __init__(self, saturation: Saturation = "scale") -> None:
+        if saturation not in _SATURATIONS:
+            raise ShapeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
+        self.saturation: Saturation = saturation
+        self.name = f"pinv-{saturation}"
+
+    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """Least-norm step for ``Z`` (2N, n) [px/rad] and ``dU`` (2N,) [px], saturated; see class docs."""
+        t0 = time.perf_counter()
+        Za, dUa = check_problem(Z, dU, bounds)
+        dq = least_norm_step(Za, dUa)
+        dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
+        status = StepStatus.UNBOUNDED if self.saturation == "none" else StepStatus.OPTIMAL
+        if changed:
+            status = StepStatus.SATURATED
+        elapsed = time.perf_counter() - t0
+        return Step(
+            dq=dq,
+            status=status,
+            solve_time=elapsed,
+            objective=task_objective(Za, dUa, dq),
+            active_bounds=count_active(dq, bounds),
+            saturated=changed,
+        )
+
+    def reset(self) -> None:
+        """Nothing to forget: the baseline has no state."""
+
+    def __repr__(self) -> str:
+        return f"PseudoInverse(saturation={self.saturation!r})"
+
+
+class DampedLeastSquares:
+    """Damped least-squares step ``Zᵀ (Z Zᵀ + λ² I)⁻¹ dU``, then saturation like the baseline.
+
+    Parameters
+    ----------
+    damping
+        ``λ`` [px/rad], ``> 0``: directions of ``Z`` with singular value well below ``λ`` are damped.
+    saturation
+        As :class:`PseudoInverse`; default ``"scale"``.
+    """
+
+    def __init__(self, damping: float, *, saturation: Saturation = "scale") -> None:
+        lam = as_finite_float(damping, "damping", units="px/rad")
+        if lam <= 0.0:
+            raise ShapeError(f"damping: expected a damping > 0 px/rad, got {lam}")
+        if saturation not in _SATURATIONS:
+            raise ShapeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
+        self.damping = lam
+        self.saturation: Saturation = saturation
+        self.name = "dls"
+
+    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """Damped step for ``Z`` (2N, n) [px/rad] and ``dU`` (2N,) [px], saturated."""
+        t0 = time.perf_counter()
+        Za, dUa = check_problem(Z, dU, bounds)
+        dq = least_norm_step(Za, dUa, damping=self.damping)
+        dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
+        status = StepStatus.SATURATED if changed else StepStatus.OPTIMAL
+        if self.saturation == "none":
+            status = StepStatus.UNBOUNDED
+        elapsed = time.perf_counter() - t0
+        return Step(
+            dq=dq,
+            status=status,
+            solve_time=elapsed,
+            objective=task_objective(Za, dUa, dq),
+            active_bounds=count_active(dq, bounds),
+            saturated=changed,
+        )
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def __repr__(self) -> str:
+        return f"DampedLeastSquares(damping={self.damping!r}, saturation={self.saturation!r})"

@@ -1,0 +1,265 @@
+"""qpservo's controller: the step as a bounded least-squares QP, solved by a real QP solver.
+
+    minimise ½‖Z dq − dU‖² + ½ρ‖dq‖²   subject to  lb <= dq <= ub   (and any ``G dq <= h``)
+
+ρ is ``regularization`` times the mean diagonal of ``ZᵀZ`` (1e-9 by default), and the problem
+is handed to the backend divided by that mean diagonal, so its Hessian is of order 1 and its
+condition number at most about 1/``regularization``. With no bound active the answer is
+``Zᵀ(ZZᵀ + ρI)⁻¹dU``: the least-norm pseudo-inverse step, shrunk by ``ρ/(σ_i² + ρ)`` along each
+singular direction of ``Z`` (negligible but for directions with ``σ_i² ≲ 1e3 ρ``).
+
+Numerics
+--------
+Image Jacobians of three close points are ill-conditioned (cond(Z) ≈ 3600 on the PA10 at Home),
+so the QP is too, and a first-order backend (OSQP, ProxQP) stopping on its residual tolerance can
+be far from the solution along the weak directions. Two exact steps make the answer that of the
+stated QP whatever the backend:
+
+1. *Unconstrained check.* The QP is convex, so if its unconstrained minimiser, computed from the
+   well-conditioned ``2N × 2N`` system, lies inside the bounds it is the solution; the backend is
+   not called (``Step.iterations == 0``). Disable with ``unconstrained_check=False``.
+2. *Active-set polish.* Otherwise the backend's answer gives the active set; primal active-set
+   iterations warm-started from it (free joints solved exactly from the ``2N × 2N`` system) stop
+   when the KKT conditions hold, in one iteration when the backend's active set was right.
+   If they do not converge the backend's answer is kept. Disable with ``polish=False``.
+
+Safety: the returned step is always finite and inside ``[lb, ub]``. A backend overshoot beyond
+1e-9 rad is projected back (status ``projected``); a failure or infeasible problem falls back to the
+clipped least-norm step (status ``fallback``), with the reason in ``Step.message``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from .._validation import FloatArray, as_finite_float
+from ..bounds import Bounds
+from ..errors import ShapeError, SolverError
+from .backends import QPBackend, make_backend
+from .base import Step, StepStatus, check_problem, count_active, task_objective
+from .pinv import least_norm_step
+from .problem import LinearInequality, QPProblem, QuadraticTerm, build_qp, regularization_weight
+
+__all__ = ["QP"]
+
+log = logging.getLogger(__name__)
+
+#: Overshoot of a bound [rad] above which a projection is reported in the status.
+PROJECTION_TOL = 1e-9
+
+
+class QP:
+    """Bounded least-squares step solved by a QP backend with a persistent, warm-started workspace.
+
+    Parameters
+    ----------
+    backend
+        ``"daqp"``, ``"proxqp"``, ``"osqp"``, any installed qpsolvers solver name, or
+        ``"qpsolvers:NAME"``; see :func:`qpservo.solvers.available_backends`.
+    regularization
+        Relative weight of ``½ρ‖dq‖²`` in the stated objective: ρ = ``regularization`` × mean
+        diagonal of ``ZᵀZ`` [px²/rad²].
+    tolerance
+        Backend tolerance (feasibility/optimality, in the solver's own sense).
+    terms
+        Extra objective terms (:class:`~qpservo.solvers.QuadraticTerm`).
+    constraints
+        Extra inequality rows (:class:`~qpservo.solvers.LinearInequality`).
+    unconstrained_check
+        Return the unconstrained minimiser without calling the backend when it is feasible.
+    polish
+        Re-solve the free joints exactly once the backend has found the active set.
+    strict
+        Raise :class:`~qpservo.errors.SolverError` (carrying the problem) instead of falling back.
+    """
+
+    def __init__(
+        self,
+        backend: str = "daqp",
+        *,
+        regularization: float = 1e-9,
+        tolerance: float = 1e-10,
+        terms: Sequence[QuadraticTerm] = (),
+        constraints: Sequence[LinearInequality] = (),
+        unconstrained_check: bool = True,
+        polish: bool = True,
+        strict: bool = False,
+    ) -> None:
+        reg = as_finite_float(regularization, "regularization")
+        if reg <= 0.0:
+            raise ShapeError(f"regularization: expected a relative weight > 0, got {reg}")
+        tol = as_finite_float(tolerance, "tolerance")
+        if tol <= 0.0:
+            raise ShapeError(f"tolerance: expected a tolerance > 0, got {tol}")
+        self.backend: QPBackend = make_backend(backend, tolerance=tol)
+        self.backend_name = backend
+        self.name = f"qp-{backend}"
+        self.regularization = reg
+        self.tolerance = tol
+        self.terms = tuple(terms)
+        self.constraints = tuple(constraints)
+        self.unconstrained_check = unconstrained_check
+        self.polish = polish
+        self.strict = strict
+        self._last: FloatArray | None = None
+
+    def build(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> QPProblem:
+        """The :class:`~qpservo.solvers.QPProblem` handed to the backend for ``(Z, dU, bounds)``."""
+        Za, dUa = check_problem(Z, dU, bounds)
+        return build_qp(
+            Za, dUa, bounds, regularization=self.regularization, terms=self.terms, constraints=self.constraints
+        )
+
+    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """Solve the step QP for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds`` [rad]."""
+        t0 = time.perf_counter()
+        Za, dUa = check_problem(Z, dU, bounds)
+        problem = build_qp(
+            Za, dUa, bounds, regularization=self.regularization, terms=self.terms, constraints=self.constraints
+        )
+        simple = not self.terms
+        rho = regularization_weight(Za, self.regularization)
+        lb, ub = bounds.lb, bounds.ub
+        if self.unconstrained_check and simple:
+            x = _regularized_least_norm(Za, dUa, rho)
+            if x is not None and bool(((x >= lb) & (x <= ub)).all()) and _rows_ok(problem, x):
+                self._last = x
+                return self._step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
+        result = self.backend.solve(problem, x0=self._last)
+        x = result.x
+        if not result.ok or x is None or x.shape != (problem.n,) or not np.isfinite(x).all():
+            why = f"{self.backend.name} failed: {result.status}"
+            if x is not None and x.shape == (problem.n,) and not np.isfinite(x).all():
+                why += " (non-finite answer)"
+            if self.strict:
+                raise SolverError(why, problem=problem)
+            log.warning("%s; falling back to the clipped least-norm step", why)
+            self._last = None
+            dq = bounds.clip(least_norm_step(Za, dUa))
+            return self._step(
+                Za, dUa, bounds, dq, StepStatus.FALLBACK, t0, fallback=True, iterations=result.iterations, message=why
+            )
+        if self.polish and simple and problem.m == 0:
+            polished = _polish(Za, dUa, problem, x, rho)
+            if polished is not None:
+                x = polished
+        overshoot = float(max(np.max(lb - x), np.max(x - ub), 0.0))
+        status, message = StepStatus.OPTIMAL, ""
+        if overshoot > PROJECTION_TOL:
+            status = StepStatus.PROJECTED
+            message = f"{self.backend.name} overshot a bound by {overshoot:.3g} rad; projected into [lb, ub]"
+        x = np.minimum(np.maximum(x, lb), ub)
+        self._last = x
+        return self._step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
+
+    @staticmethod
+    def _step(
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        dq: FloatArray,
+        status: StepStatus,
+        t0: float,
+        *,
+        fallback: bool = False,
+        iterations: int = 0,
+        message: str = "",
+    ) -> Step:
+        elapsed = time.perf_counter() - t0
+        return Step(
+            dq=dq,
+            status=status,
+            solve_time=elapsed,
+            objective=task_objective(Z, dU, dq),
+            active_bounds=count_active(dq, bounds),
+            fallback=fallback,
+            iterations=iterations,
+            message=message,
+        )
+
+    def reset(self) -> None:
+        """Forget the warm start and drop the backend workspace."""
+        self._last = None
+        self.backend.reset()
+
+    def __repr__(self) -> str:
+        return f"QP(backend={self.backend_name!r}, regularization={self.regularization!r})"
+
+
+def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatArray | None:
+    """``Zᵀ (Z Zᵀ + ρ I)⁻¹ dU`` from the ``2N × 2N`` system, or None if it fails."""
+    m = Z.shape[0]
+    if m == 0:
+        return np.zeros(Z.shape[1])
+    G = Z @ Z.T
+    G.flat[:: m + 1] += rho
+    try:
+        x = Z.T @ np.linalg.solve(G, dU)
+    except np.linalg.LinAlgError:
+        return None
+    return x if np.isfinite(x).all() else None
+
+
+def _rows_ok(problem: QPProblem, x: FloatArray) -> bool:
+    return problem.m == 0 or bool((problem.G @ x <= problem.h).all())
+
+
+def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float) -> FloatArray | None:
+    """Make the backend's answer exact: primal active-set iterations warm-started from it.
+
+    Starting from ``x`` clipped into the box, with the working set of joints on (within a small
+    tolerance of) a bound, each iteration solves the free joints exactly from the ``2N × 2N``
+    system, then either steps to the nearest blocking bound (adding it) or, if the point is
+    feasible, drops the bound whose multiplier has the wrong sign; it stops when the KKT
+    conditions hold (Nocedal & Wright, Numerical Optimization, §16.3). A backend that found the
+    right active set needs one iteration. Returns None if it does not converge in ``4n`` iterations.
+    """
+    lb, ub = p.lb, p.ub
+    n = x.shape[0]
+    xk = np.minimum(np.maximum(x, lb), ub)
+    width = np.minimum(ub - lb, 1.0)
+    near = 1e-5 * width + 1e-12
+    at_ub = xk >= ub - near
+    at_lb = (xk <= lb + near) & ~at_ub
+    xk = np.where(at_ub, ub, np.where(at_lb, lb, xk))
+    gtol = 1e-14 * (float(np.abs(p.f).max()) + 1.0) * p.scale
+    for _ in range(4 * n + 2):
+        fixed = at_ub | at_lb
+        free = ~fixed
+        target = xk.copy()
+        if free.any():
+            r = dU - Z[:, fixed] @ xk[fixed]
+            xf = _regularized_least_norm(Z[:, free], r, rho)
+            if xf is None:
+                return None
+            target[free] = xf
+        step = target - xk
+        # Largest feasible fraction of the step, and the bound that blocks it.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(step > 0, (ub - xk) / step, np.where(step < 0, (lb - xk) / step, np.inf))
+        frac = np.where(free, frac, np.inf)
+        block = int(np.argmin(frac))
+        alpha = float(frac[block])
+        if alpha < 1.0:
+            xk = xk + max(alpha, 0.0) * step
+            if step[block] > 0:
+                at_ub[block] = True
+                xk[block] = ub[block]
+            else:
+                at_lb[block] = True
+                xk[block] = lb[block]
+            continue
+        xk = target
+        # Multipliers: on an upper bound the gradient must be <= 0, on a lower bound >= 0.
+        g = Z.T @ (Z @ xk - dU) + rho * xk
+        wrong = np.where(at_ub, g, np.where(at_lb, -g, -np.inf))
+        worst = int(np.argmax(wrong))
+        if wrong[worst] <= gtol:
+            return xk
+        at_ub[worst] = False
+        at_lb[worst] = False
+    return None

@@ -1,0 +1,203 @@
+"""The image task: for N tracked points, the image Jacobian ``Z = L · J_cam`` and the current pixels.
+
+``L`` (2N × 6) is the point-feature interaction matrix of :meth:`Camera.interaction_matrix` and
+``J_cam`` (6 × n) the camera Jacobian of :meth:`Robot.camera_jacobian`, both in the optical frame,
+so ``Z`` (2N × n) maps a joint step [rad] to the pixel change [px] of a point fixed in the world:
+``Δs ≈ Z · dq``. The 2016 report wrote the same matrix as ``J_image · S(q) · J(q)`` in RobWork's
+CameraSim frame; see :func:`report_image_jacobian`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validation import FloatArray, as_finite_float, as_float_array
+from .camera import Camera, _interaction
+from .errors import DepthError, ShapeError
+from .robot import Robot
+
+__all__ = ["ImageTask", "image_task", "points_in_camera", "report_image_jacobian", "task_from_pixels"]
+
+Depth = float | Literal["true"]
+
+
+@dataclass(frozen=True, slots=True)
+class ImageTask:
+    """The image task at one configuration.
+
+    Attributes
+    ----------
+    Z
+        ``(2N, n)`` image Jacobian [px/rad]; rows alternate u, v per point.
+    pixels
+        ``(N, 2)`` current pixels [px].
+    depths
+        ``(N,)`` depths used in the interaction matrix [m].
+    """
+
+    Z: FloatArray
+    pixels: FloatArray
+    depths: FloatArray
+
+    @property
+    def n_points(self) -> int:
+        """Number of points N."""
+        return int(self.pixels.shape[0])
+
+    def error(self, target: ArrayLike) -> FloatArray:
+        """``(2N,)`` pixel error ``target − pixels`` [px], stacked u, v per point."""
+        t = as_float_array(target, "target", self.pixels.shape, units="[px]")
+        return (t - self.pixels).reshape(-1)
+
+
+def points_in_camera(camera_pose: ArrayLike, points_world: ArrayLike) -> FloatArray:
+    """Points in the optical frame from world points and the world-from-camera pose.
+
+    Parameters
+    ----------
+    camera_pose
+        ``(4, 4)`` world-from-camera transform [m].
+    points_world
+        ``(N, 3)`` points in the world [m].
+
+    Returns
+    -------
+    ``(N, 3)`` points in the optical frame [m].
+    """
+    T = as_float_array(camera_pose, "camera_pose", (4, 4), units="[m]")
+    P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
+    return (P - T[:3, 3]) @ T[:3, :3]
+
+
+def _depths(depth: Depth, true_depths: FloatArray) -> FloatArray:
+    if isinstance(depth, str):
+        if depth != "true":
+            raise DepthError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
+        return true_depths
+    d = as_finite_float(depth, "depth", units="m")
+    if d <= 0.0:
+        raise DepthError(f'depth: expected a depth > 0 m or "true", got {d}')
+    return np.full(true_depths.shape[0], d)
+
+
+def image_task(
+    robot: Robot,
+    camera: Camera,
+    q: ArrayLike,
+    points_world: ArrayLike,
+    *,
+    depth: Depth = "true",
+) -> ImageTask:
+    """The image task for world points seen by the robot's camera at ``q``.
+
+    Parameters
+    ----------
+    robot
+        The robot; its camera frame is the optical frame.
+    camera
+        The camera intrinsics.
+    q
+        ``(n,)`` configuration [rad].
+    points_world
+        ``(N, 3)`` tracked points in the world [m].
+    depth
+        Depth used in the interaction matrix: ``"true"`` (each point's own depth) or a fixed
+        number [m] (the 2016 report used 0.5 m).
+
+    Raises
+    ------
+    DepthError
+        If a point is behind the camera, or ``depth`` is not positive.
+    """
+    R, t, J = robot.camera_kinematics(q)
+    P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
+    pc = (P - t) @ R
+    pixels, z = camera.project(pc)
+    d = _depths(depth, z)
+    L = _interaction(camera.fx, camera.fy, camera.cx, camera.cy, pixels, d)
+    return ImageTask(Z=L @ J, pixels=pixels, depths=d)
+
+
+def task_from_pixels(
+    camera: Camera,
+    camera_jacobian: ArrayLike,
+    pixels: ArrayLike,
+    depths: ArrayLike | float,
+) -> ImageTask:
+    """The image task from measured pixels (a detector's output) and depths.
+
+    Parameters
+    ----------
+    camera
+        The camera intrinsics.
+    camera_jacobian
+        ``(6, n)`` camera Jacobian in the optical frame (:meth:`Robot.camera_jacobian`).
+    pixels
+        ``(N, 2)`` measured pixels [px].
+    depths
+        ``(N,)`` or one depth [m], > 0 (an estimate: the report used 0.5 m).
+    """
+    J = as_float_array(camera_jacobian, "camera_jacobian", (6, None))
+    L = camera.interaction_matrix(pixels, depths)
+    uv = np.asarray(pixels, dtype=float)
+    d = np.broadcast_to(np.asarray(depths, dtype=float), (uv.shape[0],)).copy()
+    return ImageTask(Z=L @ J, pixels=uv, depths=d)
+
+
+def report_image_jacobian(
+    robot: Robot,
+    camera: Camera,
+    q: ArrayLike,
+    points_world: ArrayLike,
+    *,
+    depth: float = 0.5,
+    sim_frame: str = "camera_sim",
+) -> tuple[FloatArray, FloatArray]:
+    """The 2016 report's ``Z = J_image · S(q) · J(q)`` and pixels, in RobWork's CameraSim frame.
+
+    CameraSim looks along its −z axis, so a point in front has ``z < 0``; the report used
+    ``u = f x / z``, ``v = f y / z`` (origin at the principal point) and its image Jacobian with a
+    fixed ``z = −depth``. ``J(q)`` is the world-frame (6 × n) Jacobian of the tool and
+    ``S(q) = diag(Rᵀ, Rᵀ)`` with ``R`` the world-from-CameraSim rotation.
+    This function exists to check qpservo's conventions against the report's (see tests and
+    ``docs/theory.md``): its ``Z`` equals :func:`image_task`'s with the u rows negated.
+
+    Returns
+    -------
+    Z
+        ``(2N, n)`` [px/rad] in the report's convention.
+    pixels
+        ``(N, 2)`` the report's ``(u, v)`` [px], relative to the principal point.
+    """
+    import pinocchio as pin
+
+    if camera.fx != camera.fy:
+        raise ShapeError("camera: the report's model has one focal length (fx == fy)")
+    qa = robot.check_q(q)
+    model, data = robot.model, robot.data
+    if not model.existFrame(sim_frame):
+        raise ShapeError(f"sim_frame: no frame named {sim_frame!r} in the model")
+    fid = model.getFrameId(sim_frame)
+    pin.computeJointJacobians(model, data, qa)
+    M = pin.updateFramePlacement(model, data, fid)
+    J_world = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+    R = M.rotation
+    S = np.zeros((6, 6))
+    S[:3, :3] = R.T
+    S[3:, 3:] = R.T
+    P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
+    pc = (P - M.translation) @ R
+    f = camera.fx
+    u = f * pc[:, 0] / pc[:, 2]
+    v = f * pc[:, 1] / pc[:, 2]
+    z = -abs(depth)
+    rows = []
+    for ui, vi in zip(u, v, strict=True):
+        rows.append([-f / z, 0.0, ui / z, ui * vi / f, -(f * f + ui * ui) / f, vi])
+        rows.append([0.0, -f / z, vi / z, (f * f + vi * vi) / f, -ui * vi / f, -ui])
+    J_image = np.array(rows)
+    return J_image @ S @ J_world, np.column_stack((u, v))

@@ -1,0 +1,365 @@
+"""Render the camera's view of the Marker1 plate.
+
+The texture is mapped onto the plate's plane by the homography of the pinhole
+model, ``H = K · [r1 r2 t'] · A``, where ``[r1 r2 t']`` are the first two
+columns of the camera-from-marker rotation and the position of the textured
+face's centre, and ``A`` maps texture pixels to plate coordinates (see
+:mod:`qpservo.vision.marker`).  OpenCV's ``warpPerspective`` samples the
+texture at ``H⁻¹ · (u, v, 1)`` for every image pixel ``(u, v)``; both use pixel
+centres at whole numbers, the same convention as :class:`qpservo.camera.Camera`,
+so the rendering is consistent with ``Camera.project`` to the pixel.
+
+Perspective bias
+----------------
+The image of a circle is an ellipse whose centre is *not* the projection of the
+circle's centre: the near half of the circle looks larger than the far half.
+A detector that finds ellipse centres (as :func:`qpservo.vision.detect_marker1`
+does) therefore differs from ``Camera.project(centre)`` by this bias, which
+:func:`perspective_bias` computes exactly from the projected conic.  It is
+zero for a plate parallel to the image plane and grows with tilt and with
+closeness: for the 35.6 mm circles it is below 0.02 px at the Home pose
+(0.5 m, facing the camera), about 0.1-0.3 px at 0.5 m with a 30-40° tilt and up
+to about 0.8 px at 0.3 m with a 40° tilt.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validation import FloatArray, as_finite_float, as_float_array
+from ..camera import Camera
+from ..errors import DepthError, ShapeError
+from .marker import (
+    MARKER1_TEXTURE_OFFSET,
+    marker1_geometry,
+    marker1_plate_corners,
+    marker1_texture,
+    texture_to_plane_matrix,
+)
+
+__all__ = [
+    "camera_from_marker",
+    "marker_homography",
+    "perspective_bias",
+    "projected_circle_centres",
+    "projected_ellipse_centres",
+    "render_view",
+]
+
+_NEAR = 0.01  # near clipping distance [m]
+_EYE3 = np.eye(3)
+_NOISE_BANK_EXTRA = 1 << 20  # random offsets into the noise bank
+
+Background = tuple[int, int, int] | NDArray[np.uint8]
+
+
+def _as_pose(pose: ArrayLike, name: str) -> FloatArray:
+    """Check a 4×4 homogeneous rigid transform."""
+    T = as_float_array(pose, name, (4, 4), units="(homogeneous world-from-frame transform)")
+    if abs(T[3, 0]) + abs(T[3, 1]) + abs(T[3, 2]) + abs(T[3, 3] - 1.0) > 1e-9:
+        raise ShapeError(f"{name}: expected a homogeneous transform with last row (0, 0, 0, 1), got {T[3].tolist()}")
+    R = T[:3, :3]
+    if float(np.abs(R.T @ R - _EYE3).max()) > 1e-6 or np.linalg.det(R) <= 0.0:
+        raise ShapeError(f"{name}: expected a rotation in the top-left 3×3 block (orthonormal, det +1)")
+    return T
+
+
+def _rigid_inverse(T: FloatArray) -> FloatArray:
+    out = np.eye(4)
+    R = T[:3, :3]
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def camera_from_marker(camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
+    """The marker's pose in the camera's optical frame.
+
+    Parameters
+    ----------
+    camera_pose
+        ``(4, 4)`` world-from-camera (optical frame: x right, y down, z forward).
+    marker_pose
+        ``(4, 4)`` world-from-Marker.
+
+    Returns
+    -------
+    ``(4, 4)`` camera-from-Marker [m].
+    """
+    Twc = _as_pose(camera_pose, "camera_pose")
+    Twm = _as_pose(marker_pose, "marker_pose")
+    return _rigid_inverse(Twc) @ Twm
+
+
+def _homography(camera: Camera, Tcm: FloatArray) -> FloatArray:
+    """Texture pixel ``(c, r, 1)`` → image pixel (homogeneous), for camera-from-marker ``Tcm``."""
+    R = Tcm[:3, :3]
+    t_face = Tcm[:3, 3] + MARKER1_TEXTURE_OFFSET * R[:, 2]
+    P = np.column_stack((R[:, 0], R[:, 1], t_face))
+    return camera.matrix @ P @ texture_to_plane_matrix()
+
+
+def marker_homography(camera: Camera, camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
+    """Homography from Marker1 texture pixels to image pixels.
+
+    Parameters
+    ----------
+    camera
+        The camera model.
+    camera_pose, marker_pose
+        ``(4, 4)`` world-from-camera (optical frame) and world-from-Marker.
+
+    Returns
+    -------
+    ``(3, 3)`` array ``H``: ``H · (c, r, 1)`` is the image pixel ``(u, v)`` [px]
+    (homogeneous) of texture pixel ``(c, r)``.  Valid only where the textured
+    face is in front of the camera.
+    """
+    return _homography(camera, camera_from_marker(camera_pose, marker_pose))
+
+
+def projected_circle_centres(camera: Camera, camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
+    """Where the camera model projects the four circles' 3-D centres.
+
+    Returns
+    -------
+    ``(4, 2)`` array [px], detector order (red first, then clockwise as printed).
+
+    Raises
+    ------
+    DepthError
+        If a centre is not in front of the camera.
+    """
+    Tcm = camera_from_marker(camera_pose, marker_pose)
+    pts = marker1_geometry().centres @ Tcm[:3, :3].T + Tcm[:3, 3]
+    return camera.project(pts)[0]
+
+
+def projected_ellipse_centres(camera: Camera, camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
+    """Exact centres of the image ellipses of the four circles.
+
+    The circle of texture radius ``ρ`` around ``c0`` is the conic ``Q`` in
+    texture coordinates; its image is ``H⁻ᵀ Q H⁻¹`` and its centre solves the
+    conic's linear part.  This is what an ellipse-fitting detector measures.
+
+    Returns
+    -------
+    ``(4, 2)`` array [px], detector order.
+
+    Raises
+    ------
+    DepthError
+        If a circle is not entirely in front of the camera (its image is then
+        not an ellipse).
+    """
+    Tcm = camera_from_marker(camera_pose, marker_pose)
+    geo = marker1_geometry()
+    pts = geo.centres @ Tcm[:3, :3].T + Tcm[:3, 3]
+    z_min = pts[:, 2] - geo.radius * np.hypot(Tcm[2, 0], Tcm[2, 1])
+    if (z_min <= 0.0).any():
+        raise DepthError(
+            f"marker_pose: expected every circle in front of the camera; nearest depths {z_min.tolist()} m"
+        )
+    Hinv = np.linalg.inv(_homography(camera, Tcm))
+    out = np.empty((4, 2))
+    for k in range(4):
+        c0, r0 = geo.texture_centres[k]
+        rho = geo.texture_radii[k]
+        Q = np.array([[1.0, 0.0, -c0], [0.0, 1.0, -r0], [-c0, -r0, c0 * c0 + r0 * r0 - rho * rho]])
+        Qi = Hinv.T @ Q @ Hinv
+        out[k] = np.linalg.solve(Qi[:2, :2], -Qi[:2, 2])
+    return out
+
+
+def perspective_bias(camera: Camera, camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
+    """Image-ellipse centre minus projected circle centre, for the four circles.
+
+    Returns
+    -------
+    ``(4, 2)`` array [px], detector order.  Subtract it from a detection to
+    estimate the projections of the 3-D centres.
+    """
+    return projected_ellipse_centres(camera, camera_pose, marker_pose) - projected_circle_centres(
+        camera, camera_pose, marker_pose
+    )
+
+
+def _clip_near(points: FloatArray, near: float) -> FloatArray:
+    """Clip a convex polygon ``(N, 3)`` (optical frame) to ``z >= near`` (Sutherland-Hodgman)."""
+    out: list[FloatArray] = []
+    n = points.shape[0]
+    for i in range(n):
+        a, b = points[i], points[(i + 1) % n]
+        ina, inb = a[2] >= near, b[2] >= near
+        if ina:
+            out.append(a)
+        if ina != inb:
+            s = (near - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.array(out) if out else np.empty((0, 3))
+
+
+def _fill_background(camera: Camera, background: Background, out: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
+    """Return ``out`` (or a new image) filled with the background."""
+    h, w = camera.height, camera.width
+    if out is not None and (
+        not isinstance(out, np.ndarray) or out.dtype != np.uint8 or out.shape != (h, w, 3) or not out.flags.writeable
+    ):
+        raise ShapeError(f"out: expected a writeable uint8 array of shape ({h}, {w}, 3)")
+    if isinstance(background, np.ndarray):
+        if background.dtype != np.uint8 or background.shape != (h, w, 3):
+            got = f"{background.dtype} {background.shape}"
+            raise ShapeError(f"background: expected a uint8 BGR image of shape ({h}, {w}, 3), got {got}")
+        src = background
+    else:
+        try:
+            colour = tuple(int(c) for c in background)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"background: expected a (B, G, R) colour or a ({h}, {w}, 3) uint8 image") from exc
+        if len(colour) != 3 or not all(0 <= c <= 255 for c in colour):
+            raise ShapeError(f"background: expected a (B, G, R) colour with values in 0..255, got {background!r}")
+        src = _plain_background(h, w, colour)
+    if out is None:
+        return src.copy()
+    if not np.shares_memory(out, src):
+        np.copyto(out, src)
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _plain_background(h: int, w: int, colour: tuple[int, ...]) -> NDArray[np.uint8]:
+    out = cv2.merge([np.full((h, w), c, dtype=np.uint8) for c in colour])
+    out.setflags(write=False)
+    return out
+
+
+def render_view(
+    camera: Camera,
+    camera_pose: ArrayLike,
+    marker_pose: ArrayLike,
+    *,
+    background: Background = (128, 128, 128),
+    blur_sigma: float = 0.0,
+    noise_std: float = 0.0,
+    rng: np.random.Generator | int | None = None,
+    out: NDArray[np.uint8] | None = None,
+) -> NDArray[np.uint8]:
+    """Render what the camera sees of the Marker1 plate.
+
+    Parameters
+    ----------
+    camera
+        The camera model, e.g. ``Camera.from_fov(50, 1024, 768)``.
+    camera_pose
+        ``(4, 4)`` world-from-camera, the camera's *optical* frame (x right,
+        y down, z forward).
+    marker_pose
+        ``(4, 4)`` world-from-Marker.
+    background
+        A ``(B, G, R)`` colour, or a ``(height, width, 3)`` uint8 BGR image
+        (copied, not modified).
+    blur_sigma
+        Standard deviation of a Gaussian blur applied to the whole frame [px];
+        0 for none.
+    noise_std
+        Standard deviation of additive Gaussian pixel noise [grey levels];
+        0 for none.
+    rng
+        Random generator (or seed) for the noise.
+    out
+        A ``(height, width, 3)`` uint8 array to render into (saves allocating a
+        frame in a loop); may be the ``background`` image itself.
+
+    Returns
+    -------
+    ``(height, width, 3)`` uint8 BGR image (``out`` if given).  The plate's outline is
+    anti-aliased; a plate seen from behind, edge-on or entirely behind the
+    camera leaves the background; a plate partly behind the camera is clipped
+    at 1 cm depth.
+
+    Notes
+    -----
+    A texture point at ``X`` (Marker frame) is drawn at ``camera.project`` of
+    ``X`` to within OpenCV's 1/32 px interpolation grid.  The centre of a
+    rendered circle's ellipse is offset from the projection of the circle's
+    3-D centre by the perspective bias (see :func:`perspective_bias`).
+    Takes about 0.5-1.5 ms at 1024×768 without blur or noise (blur adds about
+    2 ms, noise about 10 ms).
+    """
+    Tcm = camera_from_marker(camera_pose, marker_pose)
+    sigma = as_finite_float(blur_sigma, "blur_sigma", units="px")
+    noise = as_finite_float(noise_std, "noise_std", units="grey levels")
+    if sigma < 0.0 or noise < 0.0:
+        raise ShapeError(f"blur_sigma, noise_std: expected values >= 0, got {sigma}, {noise}")
+    image = _fill_background(camera, background, out)
+    _draw_plate(camera, Tcm, image)
+    if sigma > 0.0:
+        cv2.GaussianBlur(image, (0, 0), sigma, dst=image, sigmaY=sigma, borderType=cv2.BORDER_REPLICATE)
+    if noise > 0.0:
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        n = image.size
+        bank = _noise_bank(n)
+        start = int(gen.integers(0, bank.size - n + 1))
+        unit = bank[start : start + n].reshape(image.shape)
+        # image + noise·unit, rounded and saturated to 0..255 by OpenCV
+        cv2.add(image, unit * np.float32(noise), dst=image, dtype=cv2.CV_8U)
+    return image
+
+
+@functools.lru_cache(maxsize=2)
+def _noise_bank(n: int) -> NDArray[np.float32]:
+    """Standard normal samples shared by all frames of ``n`` values (drawing 2.4 M normals costs ~35 ms)."""
+    bank = np.random.default_rng(0x5EED).standard_normal(n + _NOISE_BANK_EXTRA, dtype=np.float32)
+    bank.setflags(write=False)
+    return bank
+
+
+def _draw_plate(camera: Camera, Tcm: FloatArray, out: NDArray[np.uint8]) -> None:
+    """Composite the textured face onto ``out`` in place."""
+    R = Tcm[:3, :3]
+    normal = R[:, 2]
+    face_centre = Tcm[:3, 3] + MARKER1_TEXTURE_OFFSET * normal
+    if float(normal @ face_centre) >= -1e-12:
+        return  # seen from behind or edge-on: the printed face is not visible
+    corners = marker1_plate_corners() @ R.T + Tcm[:3, 3]
+    clipped = not (corners[:, 2] >= _NEAR).all()
+    if clipped:
+        corners = _clip_near(corners, _NEAR)
+        if corners.shape[0] < 3:
+            return
+    uv = camera.project(corners)[0]
+    h, w = out.shape[:2]
+    x0 = max((math.floor(uv[:, 0].min())) - 1, 0)
+    y0 = max((math.floor(uv[:, 1].min())) - 1, 0)
+    x1 = min((math.ceil(uv[:, 0].max())) + 2, w)
+    y1 = min((math.ceil(uv[:, 1].max())) + 2, h)
+    if x1 <= x0 or y1 <= y0:
+        return
+    # image (crop) pixel -> texture pixel.  BORDER_TRANSPARENT keeps the background where the texture is
+    # not sampled and, for the pixels on the plate's outline, blends the texture with the background
+    # bilinearly, which puts the 50 % level exactly on the texture's outer edge (coordinates -0.5, 249.5).
+    H = _homography(camera, Tcm)
+    shift = np.array([[1.0, 0.0, float(x0)], [0.0, 1.0, float(y0)], [0.0, 0.0, 1.0]])
+    M = np.linalg.inv(H) @ shift
+    crop = out[y0:y1, x0:x1]
+    target = crop.copy() if clipped else crop
+    warped = cv2.warpPerspective(
+        marker1_texture(),
+        M,
+        (x1 - x0, y1 - y0),
+        dst=target,
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_TRANSPARENT,
+    )
+    if clipped:
+        poly = np.zeros(crop.shape[:2], dtype=np.uint8)
+        pts = np.round((uv - (x0, y0)) * 16.0).astype(np.int32)
+        cv2.fillConvexPoly(poly, pts, 255, lineType=cv2.LINE_8, shift=4)
+        cv2.copyTo(warped, poly, crop)
+    elif not np.shares_memory(warped, out):  # OpenCV allocated a new array after all
+        crop[:] = warped
