@@ -56,8 +56,8 @@ class Bounds:
             bad = np.flatnonzero(lo > hi)
             if bad.size:
                 raise BoundsError(
-                    f"{lo_name}, {hi_name}: expected {lo_name} <= {hi_name} for every joint; joints {bad.tolist()} have "
-                    f"{lo_name} = {lo[bad].tolist()} > {hi_name} = {hi[bad].tolist()}"
+                    f"{lo_name}, {hi_name}: expected {lo_name} <= {hi_name} for every joint [rad]; "
+                    f"joints {bad.tolist()} have {lo_name} = {lo[bad].tolist()} > {hi_name} = {hi[bad].tolist()}"
                 )
         for name, arr in (("lb", lb), ("ub", ub), ("velocity_lb", vlb), ("velocity_ub", vub)):
             object.__setattr__(self, name, arr)

@@ -107,7 +107,8 @@ class Camera:
         if (z <= 0.0).any():
             bad = np.flatnonzero(z <= 0.0)
             raise DepthError(
-                f"points: expected every point in front of the camera (z > 0 m); points {bad.tolist()} have z = {z[bad].tolist()}"
+                "points: expected every point in front of the camera (z > 0 m); "
+                f"points {bad.tolist()} have z = {z[bad].tolist()} m"
             )
         pixels = np.empty((p.shape[0], 2))
         pixels[:, 0] = self.cx + self.fx * p[:, 0] / z

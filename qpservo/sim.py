@@ -18,8 +18,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_finite_float, as_float_array
-from .bounds import _bounds_unchecked, motion_time
-from .camera import Camera, _interaction
+from .bounds import motion_time
+from .camera import Camera
+from .controller import ImageServo
 from .errors import ShapeError, TimingError
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
@@ -196,14 +197,7 @@ def simulate(
     lam = as_finite_float(gain, "gain")
     if lam <= 0.0:
         raise ShapeError(f"gain: expected a gain > 0, got {lam}")
-    fixed_depth: float | None = None
-    if isinstance(depth, str):
-        if depth != "true":
-            raise ShapeError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
-    else:
-        fixed_depth = as_finite_float(depth, "depth", units="m")
-        if fixed_depth <= 0.0:
-            raise ShapeError(f'depth: expected a depth > 0 m or "true", got {fixed_depth}')
+    fixed_depth: float | None = None if isinstance(depth, str) else as_finite_float(depth, "depth", units="m")
     q = robot.check_within_limits(robot.home if q0 is None else q0, name="q0").copy()
     start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))
     source: MeasurementSource = ProjectedPoints(camera) if measurement is None else measurement
@@ -218,7 +212,8 @@ def simulate(
     first = source.measure(T, start, pts)
     if first.pixels is None:
         raise ShapeError(f"marker_start: the points are not visible from q0 ({first.reason})")
-    target = first.pixels.copy()
+    servo = ImageServo(robot, camera, solver, target=first.pixels, gain=lam, depth=depth)
+    target = servo.target
 
     K, n = poses.shape[0], robot.n
     q_log = np.empty((K, n))
@@ -230,45 +225,35 @@ def simulate(
     status = np.empty(K, dtype=object)
     active = np.zeros(K, dtype=np.int64)
     lost = np.zeros(K, dtype=bool)
-    q_min, q_max, v_max = robot.q_min, robot.q_max, robot.v_max
-    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
-    depth_vec = None if fixed_depth is None else np.full(n_pts, fixed_depth)
     last_solve = 0.0
     for k in range(K):
         t0 = time.perf_counter()
         R, t, J = robot.camera_kinematics(q)
         T[:3, :3], T[:3, 3] = R, t
         m = source.measure(T, poses[k], pts)
+        q_log[k] = q
         if m.pixels is None:
             lost[k] = True
             status[k] = "lost"
-            q_log[k] = q
-            tau_log[k] = (time.perf_counter() - t0) if measured_tau else tau_model
+            tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
             continue
         uv = m.pixels
         pixels_log[k] = uv
-        err = target - uv
-        errors[k] = np.hypot(err[:, 0], err[:, 1])
-        if feedforward is not None:
-            err = err + feedforward.predict(k, uv)
-        dU = lam * err.reshape(-1)
-        z = depth_vec if depth_vec is not None else m.depths
-        if z is None:
+        diff = target - uv
+        errors[k] = np.hypot(diff[:, 0], diff[:, 1])
+        if fixed_depth is None and m.depths is None:
             raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
-        Z = _interaction(fx, fy, cx, cy, uv, z) @ J
+        ff = None if feedforward is None else feedforward.predict(k, uv)
         if measured_tau:
             tau_est = time.perf_counter() - t0 + m.elapsed + last_solve
             if tau_est >= d:
                 status[k] = "overrun"
-                q_log[k] = q
                 tau_log[k] = tau_est
                 continue
         else:
             tau_est = tau_model
-        vel = v_max * (d - tau_est)
-        lb = np.maximum(-vel, np.minimum(q_min - q, 0.0))
-        ub = np.minimum(vel, np.maximum(q_max - q, 0.0))
-        step = solver.solve(Z, dU, _bounds_unchecked(lb, ub, -vel, vel))
+        out = servo.step(q, uv, dt=d, tau=tau_est, depths=m.depths, jacobian=J, feedforward=ff)
+        step = out.step
         q = q + step.dq
         q_log[k] = q
         dq_log[k] = step.dq
@@ -292,10 +277,10 @@ def simulate(
         "dt": d,
         "tau": "measured" if measured_tau else tau_model,
         "gain": lam,
-        "depth": "true" if fixed_depth is None else fixed_depth,
+        "depth": depth,
     }
     return Trace(
-        t=np.arange(K) * d,
+        t=np.arange(K, dtype=np.float64) * d,
         q=q_log,
         dq=dq_log,
         joint_velocity=dq_log / span[:, None],
@@ -309,9 +294,9 @@ def simulate(
         active_bounds=active,
         lost=lost,
         q0=np.asarray(robot.home if q0 is None else q0, dtype=float).copy(),
-        v_max=np.asarray(v_max).copy(),
-        q_min=np.asarray(q_min).copy(),
-        q_max=np.asarray(q_max).copy(),
+        v_max=np.array(robot.v_max),
+        q_min=np.array(robot.q_min),
+        q_max=np.array(robot.q_max),
         dt=d,
         params=params,
     )

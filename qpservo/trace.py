@@ -115,12 +115,12 @@ class Trace:
     def velocity_violation(self) -> np.ndarray:
         """``(K,)`` bool: some joint moved faster than its limit, ``|dq_i| > v_max,i (dt − tau_k) + 1e-9``."""
         span = (self.dt - self.tau)[:, None]
-        return (np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1)
+        return np.asarray((np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1))
 
     @property
     def position_violation(self) -> np.ndarray:
         """``(K,)`` bool: after the step some joint is outside its position limits (by more than 1e-9 rad)."""
-        return ((self.q < self.q_min - LIMIT_TOL) | (self.q > self.q_max + LIMIT_TOL)).any(axis=1)
+        return np.asarray(((self.q < self.q_min - LIMIT_TOL) | (self.q > self.q_max + LIMIT_TOL)).any(axis=1))
 
     def summary(self) -> dict[str, Any]:
         """Per-run figures (the keys of :data:`SUMMARY_KEYS`).

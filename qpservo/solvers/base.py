@@ -7,6 +7,7 @@ from enum import Enum
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validation import FloatArray, as_float_array
 from ..bounds import Bounds
@@ -85,7 +86,7 @@ class StepSolver(Protocol):
         ...
 
 
-def check_problem(Z: object, dU: object, bounds: object) -> tuple[FloatArray, FloatArray]:
+def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArray, FloatArray]:
     """Validate a step problem, returning ``Z`` and ``dU`` as float arrays.
 
     Raises ``ShapeError``/``NonFiniteError`` naming the argument, or ``BoundsError`` if

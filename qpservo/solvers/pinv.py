@@ -67,8 +67,8 @@ def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> F
     if damping:
         A = np.vstack((Z, damping * np.eye(Z.shape[1])))
         b = np.concatenate((dU, np.zeros(Z.shape[1])))
-        return np.linalg.lstsq(A, b, rcond=None)[0]
-    return np.linalg.lstsq(Z, dU, rcond=None)[0]
+        return np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
+    return np.asarray(np.linalg.lstsq(Z, dU, rcond=None)[0], dtype=np.float64)
 
 
 def saturate(dq: FloatArray, lb: FloatArray, ub: FloatArray, method: Saturation) -> tuple[FloatArray, bool]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..._validation import FloatArray
@@ -40,7 +42,7 @@ class DaqpBackend:
 
         self._daqp = daqp
         self.tolerance = tolerance
-        self._model: object | None = None
+        self._model: Any = None
         self._shape: tuple[int, int] | None = None
 
     def _setup(self, p: QPProblem) -> None:
@@ -68,13 +70,13 @@ class DaqpBackend:
         else:
             bu, bl = self._stack(p)
             if p.m:
-                flag = self._model.update(H=p.H, f=p.f, A=p.G, bupper=bu, blower=bl)  # type: ignore[attr-defined]
+                flag = self._model.update(H=p.H, f=p.f, A=p.G, bupper=bu, blower=bl)
             else:
-                flag = self._model.update(H=p.H, f=p.f, bupper=bu, blower=bl)  # type: ignore[attr-defined]
+                flag = self._model.update(H=p.H, f=p.f, bupper=bu, blower=bl)
             if flag is not None and flag < 0:
                 self.reset()
                 return BackendResult(None, False, f"update failed ({flag})", 0)
-        x, _fval, flag, info = self._model.solve()  # type: ignore[attr-defined]
+        x, _fval, flag, info = self._model.solve()
         ok = flag in _OK_FLAGS
         if not ok:
             # A failed solve can leave a bad working set behind: start cold next time.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..._validation import FloatArray
@@ -33,7 +35,7 @@ class OsqpBackend:
         self._osqp = osqp
         self._sparse = sparse
         self.tolerance = tolerance
-        self._solver: object | None = None
+        self._solver: Any = None
         self._shape: tuple[int, int] | None = None
         self._tril: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -71,7 +73,7 @@ class OsqpBackend:
             )
         self._solver = solver
         self._shape = (p.n, p.m)
-        self._A_dense = p.G.copy() if p.m else None
+        self._A_dense: FloatArray = p.G.copy()
 
     def solve(self, problem: QPProblem, *, x0: FloatArray | None = None) -> BackendResult:
         """Solve ``problem``, warm-started from ``x0`` (or OSQP's previous iterate)."""
@@ -85,11 +87,11 @@ class OsqpBackend:
                 # New constraint rows change A's sparsity: set up afresh (rare; G is usually constant).
                 self._setup(p)
             else:
-                self._solver.update(Px=p.H[self._tril], q=p.f, l=lo, u=hi)  # type: ignore[attr-defined]
+                self._solver.update(Px=p.H[self._tril], q=p.f, l=lo, u=hi)
         solver = self._solver
         if x0 is not None:
-            solver.warm_start(x=x0)  # type: ignore[attr-defined]
-        result = solver.solve(raise_error=False)  # type: ignore[attr-defined]
+            solver.warm_start(x=x0)
+        result = solver.solve(raise_error=False)
         info = result.info
         ok = info.status_val == 1  # OSQP_SOLVED (not "solved inaccurate")
         x = None if result.x is None else np.array(result.x)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..._validation import FloatArray
@@ -27,7 +29,7 @@ class ProxqpBackend:
 
         self._proxsuite = proxsuite
         self.tolerance = tolerance
-        self._qp: object | None = None
+        self._qp: Any = None
         self._shape: tuple[int, int] | None = None
 
     def _setup(self, p: QPProblem) -> None:
@@ -51,14 +53,14 @@ class ProxqpBackend:
         if self._qp is None or self._shape != (p.n, p.m):
             self._setup(p)
         elif p.m:
-            self._qp.update(H=p.H, g=p.f, C=p.G, u=p.h, l_box=p.lb, u_box=p.ub)  # type: ignore[attr-defined]
+            self._qp.update(H=p.H, g=p.f, C=p.G, u=p.h, l_box=p.lb, u_box=p.ub)
         else:
-            self._qp.update(H=p.H, g=p.f, l_box=p.lb, u_box=p.ub)  # type: ignore[attr-defined]
+            self._qp.update(H=p.H, g=p.f, l_box=p.lb, u_box=p.ub)
         qp = self._qp
-        qp.solve()  # type: ignore[attr-defined]
-        info = qp.results.info  # type: ignore[attr-defined]
+        qp.solve()
+        info = qp.results.info
         ok = info.status == self._ok
-        x = np.array(qp.results.x)  # type: ignore[attr-defined]
+        x = np.array(qp.results.x)
         if not ok:
             self.reset()
         return BackendResult(x, ok, str(info.status).rsplit(".", 1)[-1], int(info.iter))

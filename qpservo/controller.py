@@ -1,0 +1,161 @@
+"""One control period of an image-based servo, for use in your own control loop.
+
+``ImageServo.step(q, pixels, dt=..., tau=...)`` forms the pixel error, the image Jacobian
+``Z = L · J_cam``, the step bounds for ``(dt, tau)`` and asks the solver for ``dq``. The solver object
+is kept between periods, so QP backends stay warm.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validation import FloatArray, as_finite_float, as_float_array
+from .bounds import Bounds, _bounds_unchecked, motion_time
+from .camera import Camera, _interaction
+from .errors import DepthError, ShapeError
+from .robot import Robot
+from .solvers.base import Step, StepSolver
+from .task import Depth
+
+__all__ = ["ImageServo", "ServoStep"]
+
+
+class ServoStep(NamedTuple):
+    """What one period produced.
+
+    Attributes
+    ----------
+    step
+        The solver's :class:`~qpservo.solvers.Step` (``step.dq`` [rad] is the command).
+    Z
+        ``(2N, n)`` image Jacobian [px/rad].
+    dU
+        ``(2N,)`` commanded pixel change ``gain · (target − pixels)`` [px].
+    bounds
+        The step bounds used.
+    """
+
+    step: Step
+    Z: FloatArray
+    dU: FloatArray
+    bounds: Bounds
+
+
+class ImageServo:
+    """An image-based servo controller: target pixels, a robot, a camera and a step solver.
+
+    Parameters
+    ----------
+    robot
+        The arm, with its camera frame.
+    camera
+        The camera intrinsics.
+    solver
+        A step solver (``QP("daqp")``, ``PseudoInverse()``, ...), reused every period.
+    target
+        ``(N, 2)`` target pixels [px].
+    gain
+        λ in ``dU = λ (target − pixels)``, > 0.
+    depth
+        Depth used in the interaction matrix: a number [m], or ``"true"`` to use the depths given
+        to :meth:`step` each period.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        camera: Camera,
+        solver: StepSolver,
+        *,
+        target: ArrayLike,
+        gain: float = 1.0,
+        depth: Depth = 0.5,
+    ) -> None:
+        self.robot = robot
+        self.camera = camera
+        self.solver = solver
+        self.target = as_float_array(target, "target", (None, 2), units="[px]").copy()
+        self.gain = as_finite_float(gain, "gain")
+        if self.gain <= 0.0:
+            raise ShapeError(f"gain: expected a gain > 0, got {self.gain}")
+        self._fixed: FloatArray | None = None
+        if isinstance(depth, str):
+            if depth != "true":
+                raise DepthError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
+        else:
+            d = as_finite_float(depth, "depth", units="m")
+            if d <= 0.0:
+                raise DepthError(f'depth: expected a depth > 0 m or "true", got {d}')
+            self._fixed = np.full(self.target.shape[0], d)
+
+    @property
+    def n_points(self) -> int:
+        """Number of tracked points N."""
+        return int(self.target.shape[0])
+
+    def reset(self) -> None:
+        """Forget the solver's warm start (between independent runs)."""
+        self.solver.reset()
+
+    def step(
+        self,
+        q: ArrayLike,
+        pixels: ArrayLike,
+        *,
+        dt: float,
+        tau: float = 0.0,
+        depths: ArrayLike | None = None,
+        jacobian: ArrayLike | None = None,
+        feedforward: ArrayLike | None = None,
+    ) -> ServoStep:
+        """Choose the joint step for one period.
+
+        Parameters
+        ----------
+        q
+            ``(n,)`` current configuration [rad].
+        pixels
+            ``(N, 2)`` measured pixels [px].
+        dt
+            Control period [s].
+        tau
+            Compute time [s] (``dt − tau`` is left for motion).
+        depths
+            ``(N,)`` depths [m]; needed when the servo was made with ``depth="true"``.
+        jacobian
+            ``(6, n)`` camera Jacobian at ``q`` if already computed (else computed here).
+        feedforward
+            ``(N, 2)`` predicted pixel motion over the period [px], added to the error.
+
+        Returns
+        -------
+        ServoStep
+            The step (``.step.dq`` [rad]), ``Z``, ``dU`` and the bounds.
+        """
+        span = motion_time(dt, tau)
+        robot = self.robot
+        qa = robot.check_q(q)
+        uv = as_float_array(pixels, "pixels", self.target.shape, units="[px]")
+        if self._fixed is not None:
+            z = self._fixed
+        else:
+            if depths is None:
+                raise DepthError('depths: this servo uses depth="true"; give the (N,) depths [m] each step')
+            z = as_float_array(depths, "depths", (self.n_points,), units="[m]")
+            if (z <= 0.0).any():
+                raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
+        J = robot.camera_jacobian(qa) if jacobian is None else as_float_array(jacobian, "jacobian", (6, robot.n))
+        err = self.target - uv
+        if feedforward is not None:
+            err = err + as_float_array(feedforward, "feedforward", self.target.shape, units="[px]")
+        dU = self.gain * err.reshape(-1)
+        cam = self.camera
+        Z = _interaction(cam.fx, cam.fy, cam.cx, cam.cy, uv, z) @ J
+        vel = robot.v_max * span
+        lb = np.maximum(-vel, np.minimum(robot.q_min - qa, 0.0))
+        ub = np.minimum(vel, np.maximum(robot.q_max - qa, 0.0))
+        bounds = _bounds_unchecked(lb, ub, -vel, vel)
+        return ServoStep(self.solver.solve(Z, dU, bounds), Z, dU, bounds)
