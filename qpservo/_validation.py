@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -54,3 +55,29 @@ def as_finite_float(value: float, name: str, *, units: str = "") -> float:
     if not np.isfinite(out):
         raise NonFiniteError(f"{name}: expected a finite number{' in ' + units if units else ''}, got {out}")
     return out
+
+
+def vector_fast(value: ArrayLike, name: str, n: int, *, units: str = "") -> FloatArray:
+    """:func:`as_float_array` for an ``(n,)`` vector, with a sub-microsecond path for the hot loop.
+
+    A float64 ndarray of the right shape whose squared norm is finite is returned as is (NaN and
+    inf propagate into the norm); anything else goes through the full check.
+    """
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
+        if math.isfinite(float(value @ value)):
+            return value
+    return as_float_array(value, name, (n,), units=units)
+
+
+def matrix_fast(value: ArrayLike, name: str, rows: int | None, cols: int | None, *, units: str = "") -> FloatArray:
+    """:func:`as_float_array` for a 2-D array, with a fast path like :func:`vector_fast`."""
+    if (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.ndim == 2
+        and (rows is None or value.shape[0] == rows)
+        and (cols is None or value.shape[1] == cols)
+        and math.isfinite(float(np.add.reduce(value, axis=None)))
+    ):
+        return value
+    return as_float_array(value, name, (rows, cols), units=units)

@@ -196,7 +196,25 @@ class Camera:
 
 
 def _interaction(fx: float, fy: float, cx: float, cy: float, uv: FloatArray, z: FloatArray) -> FloatArray:
-    """Unchecked interaction matrix; ``uv`` (N, 2) [px], ``z`` (N,) [m]."""
+    """Unchecked interaction matrix; ``uv`` (N, 2) [px], ``z`` (N,) [m].
+
+    For the few points of a servo task, a loop over Python floats is several times faster than
+    vectorised numpy (whose per-call overhead dominates at this size); many points go vectorised.
+    """
+    n = uv.shape[0]
+    if n > 16:
+        return _interaction_vectorized(fx, fy, cx, cy, uv, z)
+    rows: list[tuple[float, ...]] = []
+    for (u, v), zi in zip(uv.tolist(), z.tolist(), strict=True):
+        x = (u - cx) / fx
+        y = (v - cy) / fy
+        iz = 1.0 / zi
+        rows.append((-fx * iz, 0.0, fx * x * iz, fx * x * y, -fx * (1.0 + x * x), fx * y))
+        rows.append((0.0, -fy * iz, fy * y * iz, fy * (1.0 + y * y), -fy * x * y, -fy * x))
+    return np.array(rows)
+
+
+def _interaction_vectorized(fx: float, fy: float, cx: float, cy: float, uv: FloatArray, z: FloatArray) -> FloatArray:
     n = uv.shape[0]
     x = (uv[:, 0] - cx) / fx
     y = (uv[:, 1] - cy) / fy

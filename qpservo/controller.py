@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array
+from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, vector_fast
 from .bounds import Bounds, _bounds_unchecked, motion_time
 from .camera import Camera, _interaction
 from .errors import DepthError, ShapeError
@@ -138,16 +138,16 @@ class ImageServo:
         span = motion_time(dt, tau)
         robot = self.robot
         qa = robot.check_q(q)
-        uv = as_float_array(pixels, "pixels", self.target.shape, units="[px]")
+        uv = matrix_fast(pixels, "pixels", self.n_points, 2, units="[px]")
         if self._fixed is not None:
             z = self._fixed
         else:
             if depths is None:
                 raise DepthError('depths: this servo uses depth="true"; give the (N,) depths [m] each step')
-            z = as_float_array(depths, "depths", (self.n_points,), units="[m]")
+            z = vector_fast(depths, "depths", self.n_points, units="[m]")
             if (z <= 0.0).any():
                 raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
-        J = robot.camera_jacobian(qa) if jacobian is None else as_float_array(jacobian, "jacobian", (6, robot.n))
+        J = robot.camera_jacobian(qa) if jacobian is None else matrix_fast(jacobian, "jacobian", 6, robot.n)
         err = self.target - uv
         if feedforward is not None:
             err = err + as_float_array(feedforward, "feedforward", self.target.shape, units="[px]")

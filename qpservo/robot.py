@@ -14,7 +14,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_float_array
+from ._validation import FloatArray, as_float_array, vector_fast
 from .errors import JointLimitError, ShapeError
 
 __all__ = ["JointLimits", "Robot"]
@@ -216,7 +216,7 @@ class Robot:
 
     def check_q(self, q: ArrayLike, *, name: str = "q") -> FloatArray:
         """Return ``q`` as a finite ``(n,)`` float array, or raise ``ShapeError``/``NonFiniteError``."""
-        return as_float_array(q, name, (self.n,), units="[rad]")
+        return vector_fast(q, name, self.model.nv, units="[rad]")
 
     def within_limits(self, q: ArrayLike, *, tol: float = 0.0) -> bool:
         """Whether ``q`` lies within the position limits, widened by ``tol`` [rad]."""

@@ -9,7 +9,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, as_float_array
+from .._validation import FloatArray, matrix_fast, vector_fast
 from ..bounds import Bounds
 from ..errors import BoundsError, ShapeError
 
@@ -92,8 +92,10 @@ def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArr
     Raises ``ShapeError``/``NonFiniteError`` naming the argument, or ``BoundsError`` if
     ``bounds`` does not match ``Z``'s columns.
     """
-    Za = as_float_array(Z, "Z", (None, None), units="[px/rad]")
-    dUa = as_float_array(dU, "dU", (Za.shape[0],), units="[px]")
+    Za = matrix_fast(Z, "Z", None, None, units="[px/rad]")
+    dUa = vector_fast(dU, "dU", Za.shape[0], units="[px]")
+    if type(bounds) is Bounds and bounds.lb.shape[0] == Za.shape[1]:
+        return Za, dUa
     if not isinstance(bounds, Bounds):
         raise ShapeError(f"bounds: expected a qpservo.Bounds, got {type(bounds).__name__}")
     if bounds.n != Za.shape[1]:
@@ -109,4 +111,8 @@ def task_objective(Z: FloatArray, dU: FloatArray, dq: FloatArray) -> float:
 
 def count_active(dq: FloatArray, bounds: Bounds, *, tol: float = ACTIVE_TOL) -> int:
     """Number of joints within ``tol`` of ``lb`` or ``ub``."""
-    return int(np.count_nonzero((dq <= bounds.lb + tol) | (dq >= bounds.ub - tol)))
+    return sum(
+        1
+        for d, lo, hi in zip(dq.tolist(), bounds.lb.tolist(), bounds.ub.tolist(), strict=True)
+        if d <= lo + tol or d >= hi - tol
+    )

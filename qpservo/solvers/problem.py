@@ -131,7 +131,8 @@ def regularization_weight(Z: FloatArray, regularization: float) -> float:
 
 
 def _mean_diagonal(Z: FloatArray) -> float:
-    return max(float(np.einsum("ij,ij->", Z, Z)) / Z.shape[1], 1.0)
+    flat = Z.ravel()
+    return max(float(flat @ flat) / Z.shape[1], 1.0)
 
 
 def build_qp(

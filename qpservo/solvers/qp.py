@@ -31,6 +31,7 @@ clipped least-norm step (status ``fallback``), with the reason in ``Step.message
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
 
@@ -41,7 +42,7 @@ from ..bounds import Bounds
 from ..errors import ShapeError, SolverError
 from .backends import QPBackend, make_backend
 from .base import Step, StepStatus, check_problem, count_active, task_objective
-from .pinv import least_norm_step
+from .pinv import least_norm_step, spd_solve
 from .problem import LinearInequality, QPProblem, QuadraticTerm, build_qp, regularization_weight
 
 __all__ = ["QP"]
@@ -118,17 +119,17 @@ class QP:
         """Solve the step QP for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds`` [rad]."""
         t0 = time.perf_counter()
         Za, dUa = check_problem(Z, dU, bounds)
-        problem = build_qp(
-            Za, dUa, bounds, regularization=self.regularization, terms=self.terms, constraints=self.constraints
-        )
         simple = not self.terms
         rho = regularization_weight(Za, self.regularization)
         lb, ub = bounds.lb, bounds.ub
         if self.unconstrained_check and simple:
             x = _regularized_least_norm(Za, dUa, rho)
-            if x is not None and bool(((x >= lb) & (x <= ub)).all()) and _rows_ok(problem, x):
+            if x is not None and bool((x >= lb).all() and (x <= ub).all()) and self._rows_ok(x):
                 self._last = x
                 return self._step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
+        problem = build_qp(
+            Za, dUa, bounds, regularization=self.regularization, terms=self.terms, constraints=self.constraints
+        )
         result = self.backend.solve(problem, x0=self._last)
         x = result.x
         if not result.ok or x is None or x.shape != (problem.n,) or not np.isfinite(x).all():
@@ -147,7 +148,7 @@ class QP:
             polished = _polish(Za, dUa, problem, x, rho)
             if polished is not None:
                 x = polished
-        overshoot = float(max(np.max(lb - x), np.max(x - ub), 0.0))
+        overshoot = max(float((lb - x).max()), float((x - ub).max()), 0.0)
         status, message = StepStatus.OPTIMAL, ""
         if overshoot > PROJECTION_TOL:
             status = StepStatus.PROJECTED
@@ -155,6 +156,9 @@ class QP:
         x = np.minimum(np.maximum(x, lb), ub)
         self._last = x
         return self._step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
+
+    def _rows_ok(self, x: FloatArray) -> bool:
+        return all(bool((c.G @ x <= c.h).all()) for c in self.constraints)
 
     @staticmethod
     def _step(
@@ -197,15 +201,11 @@ def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatA
         return np.zeros(Z.shape[1])
     G = Z @ Z.T
     G.flat[:: m + 1] += rho
-    try:
-        x = Z.T @ np.linalg.solve(G, dU)
-    except np.linalg.LinAlgError:
+    y = spd_solve(G, dU)
+    if y is None:
         return None
-    return x if np.isfinite(x).all() else None
-
-
-def _rows_ok(problem: QPProblem, x: FloatArray) -> bool:
-    return problem.m == 0 or bool((problem.G @ x <= problem.h).all())
+    x = Z.T @ y
+    return x if math.isfinite(float(x @ x)) else None
 
 
 def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float) -> FloatArray | None:

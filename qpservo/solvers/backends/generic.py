@@ -46,7 +46,7 @@ class QpsolversBackend:
         self.name = f"qpsolvers:{solver}"
         self.options: dict[str, float | bool] = {key: tolerance for key in _TOLERANCES.get(solver, ())}
         if solver == "osqp":
-            self.options.update({"polishing": True, "max_iter": 20_000})
+            self.options.update({"polishing": False, "max_iter": 20_000})
 
     def solve(self, problem: QPProblem, *, x0: FloatArray | None = None) -> BackendResult:
         """Solve ``problem`` through ``qpsolvers.solve_problem`` (initial guess ``x0`` where supported)."""

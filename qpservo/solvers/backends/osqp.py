@@ -1,4 +1,4 @@
-"""OSQP (ADMM) set up once, then updated and warm-started each step; tight tolerances and polishing."""
+"""OSQP (ADMM) set up once, then updated and warm-started each step, with tight tolerances."""
 
 from __future__ import annotations
 
@@ -17,8 +17,9 @@ class OsqpBackend:
     """OSQP with a persistent workspace.
 
     OSQP's defaults (``eps_abs = eps_rel = 1e-3``) are off by about 1e-2 rad on these problems; this
-    backend uses ``tolerance`` for both, polishing on, and a high iteration limit. OSQP writes some
-    messages to standard output even when not verbose; set-up runs with stdout silenced.
+    backend uses ``tolerance`` for both and a high iteration limit. OSQP writes some messages to
+    standard output even when not verbose: set-up runs with stdout silenced, and OSQP's polishing
+    (which prints when it finds nothing to polish) is off; ``QP`` polishes exactly instead.
 
     Parameters
     ----------
@@ -66,8 +67,9 @@ class OsqpBackend:
                 verbose=False,
                 eps_abs=self.tolerance,
                 eps_rel=self.tolerance,
-                polishing=True,
-                polish_refine_iter=10,
+                # OSQP's own polish prints "Polishing not needed ..." to stdout even when not
+                # verbose; qpservo's exact active-set polish (solvers/qp.py) does that job.
+                polishing=False,
                 max_iter=20_000,
                 warm_starting=True,
             )
