@@ -33,6 +33,9 @@ class StepStatus(str, Enum):
     UNBOUNDED = "unbounded"
     """A pseudo-inverse step with saturation ``"none"``: bounds were ignored on purpose."""
 
+    def __str__(self) -> str:
+        return self.value
+
 
 @dataclass(frozen=True, slots=True)
 class Step:

@@ -2,26 +2,26 @@
 
     minimise ½‖Z dq − dU‖² + ½ρ‖dq‖²   subject to  lb <= dq <= ub   (and any ``G dq <= h``)
 
-ρ is ``regularization`` times the mean diagonal of ``ZᵀZ`` (1e-9 by default), and the problem
-is handed to the backend divided by that mean diagonal, so its Hessian is of order 1 and its
-condition number at most about 1/``regularization``. With no bound active the answer is
-``Zᵀ(ZZᵀ + ρI)⁻¹dU``: the least-norm pseudo-inverse step, shrunk by ``ρ/(σ_i² + ρ)`` along each
-singular direction of ``Z`` (negligible but for directions with ``σ_i² ≲ 1e3 ρ``).
+ρ is ``regularization`` times the mean diagonal of ``ZᵀZ`` (1e-12 by default): small enough that
+with no bound active the answer, ``Zᵀ(ZZᵀ + ρI)⁻¹dU``, is the least-norm pseudo-inverse step to far
+better than 1e-6 relative (it is shrunk by ``ρ/(σ_i² + ρ)`` along each singular direction of ``Z``).
 
 Numerics
 --------
 Image Jacobians of three close points are ill-conditioned (cond(Z) ≈ 3600 on the PA10 at Home),
-so the QP is too, and a first-order backend (OSQP, ProxQP) stopping on its residual tolerance can
-be far from the solution along the weak directions. Two exact steps make the answer that of the
-stated QP whatever the backend:
+and with so small a ρ the Hessian ``ZᵀZ + ρI`` is numerically singular: no backend can work on it.
+So the backend gets the problem divided by the mean diagonal of ``ZᵀZ`` (a Hessian of order 1) and
+regularised with ``solver_regularization`` (1e-9 by default, condition number about 1e9), and
+its answer only serves to find the active set. Two exact steps make the answer that of the stated
+QP whatever the backend:
 
 1. *Unconstrained check.* The QP is convex, so if its unconstrained minimiser, computed from the
-   well-conditioned ``2N × 2N`` system, lies inside the bounds it is the solution; the backend is
-   not called (``Step.iterations == 0``). Disable with ``unconstrained_check=False``.
-2. *Active-set polish.* Otherwise the backend's answer gives the active set; primal active-set
-   iterations warm-started from it (free joints solved exactly from the ``2N × 2N`` system) stop
-   when the KKT conditions hold, in one iteration when the backend's active set was right.
-   If they do not converge the backend's answer is kept. Disable with ``polish=False``.
+   well-conditioned ``2N × 2N`` system by Cholesky, lies inside the bounds it is the solution; the
+   backend is not called (``Step.iterations == 0``). Disable with ``unconstrained_check=False``.
+2. *Active-set polish.* Otherwise primal active-set iterations warm-started from the backend's
+   answer (free joints solved exactly from the ``2N × 2N`` system) stop when the KKT conditions of
+   the stated QP hold: one iteration when the backend's active set was right. If they do not
+   converge, the backend's answer is kept. Disable with ``polish=False``.
 
 Safety: the returned step is always finite and inside ``[lb, ub]``. A backend overshoot beyond
 1e-9 rad is projected back (status ``projected``); a failure or infeasible problem falls back to the
@@ -36,6 +36,8 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
+from scipy.linalg.lapack import dpotrs as _dpotrs
 
 from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
@@ -64,6 +66,9 @@ class QP:
     regularization
         Relative weight of ``½ρ‖dq‖²`` in the stated objective: ρ = ``regularization`` × mean
         diagonal of ``ZᵀZ`` [px²/rad²].
+    solver_regularization
+        The same weight in the (scaled) problem handed to the backend, ``>= regularization``: large
+        enough for the backend's numerics; the polish then makes the answer that of ``regularization``.
     tolerance
         Backend tolerance (feasibility/optimality, in the solver's own sense).
     terms
@@ -82,7 +87,8 @@ class QP:
         self,
         backend: str = "daqp",
         *,
-        regularization: float = 1e-9,
+        regularization: float = 1e-12,
+        solver_regularization: float = 1e-9,
         tolerance: float = 1e-10,
         terms: Sequence[QuadraticTerm] = (),
         constraints: Sequence[LinearInequality] = (),
@@ -93,6 +99,9 @@ class QP:
         reg = as_finite_float(regularization, "regularization")
         if reg <= 0.0:
             raise ShapeError(f"regularization: expected a relative weight > 0, got {reg}")
+        sreg = as_finite_float(solver_regularization, "solver_regularization")
+        if sreg < reg:
+            raise ShapeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
         tol = as_finite_float(tolerance, "tolerance")
         if tol <= 0.0:
             raise ShapeError(f"tolerance: expected a tolerance > 0, got {tol}")
@@ -100,6 +109,7 @@ class QP:
         self.backend_name = backend
         self.name = f"qp-{backend}"
         self.regularization = reg
+        self.solver_regularization = sreg
         self.tolerance = tol
         self.terms = tuple(terms)
         self.constraints = tuple(constraints)
@@ -112,7 +122,7 @@ class QP:
         """The :class:`~qpservo.solvers.QPProblem` handed to the backend for ``(Z, dU, bounds)``."""
         Za, dUa = check_problem(Z, dU, bounds)
         return build_qp(
-            Za, dUa, bounds, regularization=self.regularization, terms=self.terms, constraints=self.constraints
+            Za, dUa, bounds, regularization=self.solver_regularization, terms=self.terms, constraints=self.constraints
         )
 
     def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
@@ -128,7 +138,7 @@ class QP:
                 self._last = x
                 return self._step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
         problem = build_qp(
-            Za, dUa, bounds, regularization=self.regularization, terms=self.terms, constraints=self.constraints
+            Za, dUa, bounds, regularization=self.solver_regularization, terms=self.terms, constraints=self.constraints
         )
         result = self.backend.solve(problem, x0=self._last)
         x = result.x
@@ -191,7 +201,10 @@ class QP:
         self.backend.reset()
 
     def __repr__(self) -> str:
-        return f"QP(backend={self.backend_name!r}, regularization={self.regularization!r})"
+        return (
+            f"QP(backend={self.backend_name!r}, regularization={self.regularization!r}, "
+            f"solver_regularization={self.solver_regularization!r})"
+        )
 
 
 def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatArray | None:
@@ -205,6 +218,34 @@ def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatA
     if y is None:
         return None
     x = Z.T @ y
+    return x if math.isfinite(float(x @ x)) else None
+
+
+def _free_solve(ZF: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
+    """``argmin ‖ZF x − r‖² + ρ‖x‖²`` accurately: Cholesky of the smaller normal system, refined.
+
+    The normal equations square the condition number of ``ZF``; one or two steps of iterative
+    refinement with the same factor recover the digits lost (the polish decides active sets on
+    these answers, so they must be accurate).
+    """
+    m, k = ZF.shape
+    if k <= m:
+        G = ZF.T @ ZF
+        G.flat[:: k + 1] += rho
+        b = ZF.T @ r
+    else:
+        G = ZF @ ZF.T
+        G.flat[:: m + 1] += rho
+        b = r
+    c, y, info = _dposv(G, b)
+    if info != 0:
+        return None
+    for _ in range(2):
+        dy, info = _dpotrs(c, b - G @ y)
+        if info != 0:
+            return None
+        y = y + dy
+    x = y if k <= m else ZF.T @ y
     return x if math.isfinite(float(x @ x)) else None
 
 
@@ -226,14 +267,16 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
     at_ub = xk >= ub - near
     at_lb = (xk <= lb + near) & ~at_ub
     xk = np.where(at_ub, ub, np.where(at_lb, lb, xk))
-    gtol = 1e-14 * (float(np.abs(p.f).max()) + 1.0) * p.scale
+    # Rounding in the gradient is about eps ‖Z‖ (‖Z‖ ‖x‖ + ‖dU‖); stay well above it.
+    zn2 = p.scale * n
+    gtol = 1e-14 * (zn2 * float(np.abs(xk).max() + np.abs(lb).max()) + np.sqrt(zn2) * float(np.abs(dU).max())) + 1e-300
     for _ in range(4 * n + 2):
         fixed = at_ub | at_lb
         free = ~fixed
         target = xk.copy()
         if free.any():
             r = dU - Z[:, fixed] @ xk[fixed]
-            xf = _regularized_least_norm(Z[:, free], r, rho)
+            xf = _free_solve(Z[:, free], r, rho)
             if xf is None:
                 return None
             target[free] = xf
