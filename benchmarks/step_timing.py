@@ -22,7 +22,7 @@ import numpy as np
 from benchmarks.common import BASELINE, controller_names, environment, make_controller
 from qpservo.controller import ImageServo
 from qpservo.models import pa10, pa10_camera
-from qpservo.sequences import MARKER_START, load_sequence, marker_points
+from qpservo.sequences import load_sequence, marker_points
 from qpservo.sim import simulate
 
 

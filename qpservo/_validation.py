@@ -63,9 +63,13 @@ def vector_fast(value: ArrayLike, name: str, n: int, *, units: str = "") -> Floa
     A float64 ndarray of the right shape whose squared norm is finite is returned as is (NaN and
     inf propagate into the norm); anything else goes through the full check.
     """
-    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (n,):
-        if math.isfinite(float(value @ value)):
-            return value
+    if (
+        type(value) is np.ndarray
+        and value.dtype == np.float64
+        and value.shape == (n,)
+        and math.isfinite(float(value @ value))
+    ):
+        return value
     return as_float_array(value, name, (n,), units=units)
 
 

@@ -130,6 +130,16 @@ def regularization_weight(Z: FloatArray, regularization: float) -> float:
     return regularization * _mean_diagonal(Z)
 
 
+_EMPTY: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+
+def _no_rows(n: int) -> tuple[FloatArray, FloatArray]:
+    """Shared ``(0, n)`` and ``(0,)`` arrays for a problem without inequality rows (empty: nothing to mutate)."""
+    if n not in _EMPTY:
+        _EMPTY[n] = (np.zeros((0, n)), np.zeros(0))
+    return _EMPTY[n]
+
+
 def _mean_diagonal(Z: FloatArray) -> float:
     flat = Z.ravel()
     return max(float(flat @ flat) / Z.shape[1], 1.0)
@@ -143,6 +153,7 @@ def build_qp(
     regularization: float,
     terms: Sequence[QuadraticTerm] = (),
     constraints: Sequence[LinearInequality] = (),
+    scale: float | None = None,
 ) -> QPProblem:
     """Build the step QP for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds``.
 
@@ -154,12 +165,15 @@ def build_qp(
         Extra objective terms.
     constraints
         Extra inequality rows.
+    scale
+        The mean diagonal of ``ZᵀZ`` if the caller has it already (see :func:`regularization_weight`).
     """
     reg = as_finite_float(regularization, "regularization")
     if reg <= 0.0:
         raise ShapeError(f"regularization: expected a relative weight > 0, got {reg}")
     n = Z.shape[1]
-    scale = _mean_diagonal(Z)
+    if scale is None:
+        scale = _mean_diagonal(Z)
     inv = 1.0 / scale
     H = Z.T @ Z
     H *= inv
@@ -178,6 +192,5 @@ def build_qp(
         G = np.vstack([c.G for c in constraints])
         h = np.concatenate([c.h for c in constraints])
     else:
-        G = np.zeros((0, n))
-        h = np.zeros(0)
+        G, h = _no_rows(n)
     return QPProblem(H=H, f=f, lb=bounds.lb, ub=bounds.ub, G=G, h=h, rho=reg * scale, scale=scale)

@@ -45,7 +45,7 @@ from ..errors import ShapeError, SolverError
 from .backends import QPBackend, make_backend
 from .base import Step, StepStatus, check_problem, count_active, task_objective
 from .pinv import least_norm_step, spd_solve
-from .problem import LinearInequality, QPProblem, QuadraticTerm, build_qp, regularization_weight
+from .problem import LinearInequality, QPProblem, QuadraticTerm, _mean_diagonal, build_qp
 
 __all__ = ["QP"]
 
@@ -117,6 +117,7 @@ class QP:
         self.polish = polish
         self.strict = strict
         self._last: FloatArray | None = None
+        self._was_active = False
 
     def build(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> QPProblem:
         """The :class:`~qpservo.solvers.QPProblem` handed to the backend for ``(Z, dU, bounds)``."""
@@ -130,15 +131,24 @@ class QP:
         t0 = time.perf_counter()
         Za, dUa = check_problem(Z, dU, bounds)
         simple = not self.terms
-        rho = regularization_weight(Za, self.regularization)
+        scale = _mean_diagonal(Za)
+        rho = self.regularization * scale
         lb, ub = bounds.lb, bounds.ub
-        if self.unconstrained_check and simple:
+        # After a step on its bounds the next one usually is too: then go straight to the backend
+        # (the polish would find an unconstrained optimum anyway).
+        if self.unconstrained_check and simple and not self._was_active:
             x = _regularized_least_norm(Za, dUa, rho)
             if x is not None and bool((x >= lb).all() and (x <= ub).all()) and self._rows_ok(x):
                 self._last = x
                 return self._step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
         problem = build_qp(
-            Za, dUa, bounds, regularization=self.solver_regularization, terms=self.terms, constraints=self.constraints
+            Za,
+            dUa,
+            bounds,
+            regularization=self.solver_regularization,
+            terms=self.terms,
+            constraints=self.constraints,
+            scale=scale,
         )
         result = self.backend.solve(problem, x0=self._last)
         x = result.x
@@ -165,7 +175,9 @@ class QP:
             message = f"{self.backend.name} overshot a bound by {overshoot:.3g} rad; projected into [lb, ub]"
         x = np.minimum(np.maximum(x, lb), ub)
         self._last = x
-        return self._step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
+        step = self._step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
+        self._was_active = step.active_bounds > 0
+        return step
 
     def _rows_ok(self, x: FloatArray) -> bool:
         return all(bool((c.G @ x <= c.h).all()) for c in self.constraints)
@@ -198,6 +210,7 @@ class QP:
     def reset(self) -> None:
         """Forget the warm start and drop the backend workspace."""
         self._last = None
+        self._was_active = False
         self.backend.reset()
 
     def __repr__(self) -> str:
@@ -224,7 +237,7 @@ def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatA
 def _free_solve(ZF: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
     """``argmin ‖ZF x − r‖² + ρ‖x‖²`` accurately: Cholesky of the smaller normal system, refined.
 
-    The normal equations square the condition number of ``ZF``; one or two steps of iterative
+    The normal equations square the condition number of ``ZF``; one step of iterative
     refinement with the same factor recover the digits lost (the polish decides active sets on
     these answers, so they must be accurate).
     """
@@ -240,11 +253,10 @@ def _free_solve(ZF: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
     c, y, info = _dposv(G, b)
     if info != 0:
         return None
-    for _ in range(2):
-        dy, info = _dpotrs(c, b - G @ y)
-        if info != 0:
-            return None
-        y = y + dy
+    dy, info = _dpotrs(c, b - G @ y)
+    if info != 0:
+        return None
+    y = y + dy
     x = y if k <= m else ZF.T @ y
     return x if math.isfinite(float(x @ x)) else None
 
@@ -253,56 +265,75 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
     """Make the backend's answer exact: primal active-set iterations warm-started from it.
 
     Starting from ``x`` clipped into the box, with the working set of joints on (within a small
-    tolerance of) a bound, each iteration solves the free joints exactly from the ``2N × 2N``
-    system, then either steps to the nearest blocking bound (adding it) or, if the point is
-    feasible, drops the bound whose multiplier has the wrong sign; it stops when the KKT
-    conditions hold (Nocedal & Wright, Numerical Optimization, §16.3). A backend that found the
-    right active set needs one iteration. Returns None if it does not converge in ``4n`` iterations.
+    tolerance of) a bound, each iteration solves the free joints exactly (:func:`_free_solve`),
+    then either steps to the nearest blocking bound (adding it) or, if the point is feasible,
+    drops the bound whose multiplier has the wrong sign; it stops when the KKT conditions hold
+    (Nocedal & Wright, Numerical Optimization, §16.3). A backend that found the right active set
+    needs one iteration. Returns None if it does not converge in ``4n`` iterations.
+
+    The bookkeeping runs on Python floats: for a handful of joints that is faster than numpy.
     """
-    lb, ub = p.lb, p.ub
-    n = x.shape[0]
-    xk = np.minimum(np.maximum(x, lb), ub)
-    width = np.minimum(ub - lb, 1.0)
-    near = 1e-5 * width + 1e-12
-    at_ub = xk >= ub - near
-    at_lb = (xk <= lb + near) & ~at_ub
-    xk = np.where(at_ub, ub, np.where(at_lb, lb, xk))
+    lo = p.lb.tolist()
+    hi = p.ub.tolist()
+    n = len(lo)
+    xs = x.tolist()
+    # state: +1 on the upper bound, -1 on the lower bound, 0 free.
+    state = [0] * n
+    for i in range(n):
+        near = 1e-5 * min(hi[i] - lo[i], 1.0) + 1e-12
+        v = min(max(xs[i], lo[i]), hi[i])
+        if v >= hi[i] - near:
+            state[i], v = 1, hi[i]
+        elif v <= lo[i] + near:
+            state[i], v = -1, lo[i]
+        xs[i] = v
     # Rounding in the gradient is about eps ‖Z‖ (‖Z‖ ‖x‖ + ‖dU‖); stay well above it.
     zn2 = p.scale * n
-    gtol = 1e-14 * (zn2 * float(np.abs(xk).max() + np.abs(lb).max()) + np.sqrt(zn2) * float(np.abs(dU).max())) + 1e-300
+    big = max(max(abs(v) for v in lo), max(abs(v) for v in hi))
+    gtol = 1e-14 * (zn2 * big + math.sqrt(zn2) * float(np.abs(dU).max())) + 1e-300
     for _ in range(4 * n + 2):
-        fixed = at_ub | at_lb
-        free = ~fixed
-        target = xk.copy()
-        if free.any():
-            r = dU - Z[:, fixed] @ xk[fixed]
-            xf = _free_solve(Z[:, free], r, rho)
+        free = [i for i in range(n) if state[i] == 0]
+        fixed = [i for i in range(n) if state[i] != 0]
+        target = list(xs)
+        if free:
+            r = dU - Z[:, fixed] @ np.array([xs[i] for i in fixed]) if fixed else dU
+            xf = _free_solve(Z[:, free] if fixed else Z, r, rho)
             if xf is None:
                 return None
-            target[free] = xf
-        step = target - xk
+            for i, v in zip(free, xf.tolist(), strict=True):
+                target[i] = v
         # Largest feasible fraction of the step, and the bound that blocks it.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(step > 0, (ub - xk) / step, np.where(step < 0, (lb - xk) / step, np.inf))
-        frac = np.where(free, frac, np.inf)
-        block = int(np.argmin(frac))
-        alpha = float(frac[block])
-        if alpha < 1.0:
-            xk = xk + max(alpha, 0.0) * step
-            if step[block] > 0:
-                at_ub[block] = True
-                xk[block] = ub[block]
+        alpha, block = 1.0, -1
+        for i in free:
+            d = target[i] - xs[i]
+            if d > 0.0 and target[i] > hi[i]:
+                frac = (hi[i] - xs[i]) / d
+            elif d < 0.0 and target[i] < lo[i]:
+                frac = (lo[i] - xs[i]) / d
             else:
-                at_lb[block] = True
-                xk[block] = lb[block]
+                continue
+            if frac < alpha:
+                alpha, block = frac, i
+        if block >= 0:
+            a = max(alpha, 0.0)
+            xs = [xs[i] + a * (target[i] - xs[i]) for i in range(n)]
+            if target[block] > xs[block]:
+                state[block], xs[block] = 1, hi[block]
+            else:
+                state[block], xs[block] = -1, lo[block]
             continue
-        xk = target
+        xs = target
+        if not fixed:
+            return np.array(xs)
         # Multipliers: on an upper bound the gradient must be <= 0, on a lower bound >= 0.
-        g = Z.T @ (Z @ xk - dU) + rho * xk
-        wrong = np.where(at_ub, g, np.where(at_lb, -g, -np.inf))
-        worst = int(np.argmax(wrong))
-        if wrong[worst] <= gtol:
-            return xk
-        at_ub[worst] = False
-        at_lb[worst] = False
+        xa = np.array(xs)
+        g = (Z.T @ (Z @ xa - dU) + rho * xa).tolist()
+        worst, wrong = -1, gtol
+        for i in fixed:
+            w = g[i] if state[i] > 0 else -g[i]
+            if w > wrong:
+                worst, wrong = i, w
+        if worst < 0:
+            return xa
+        state[worst] = 0
     return None
