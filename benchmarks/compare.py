@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import logging
 import os
 import sys
 import time
@@ -79,6 +80,8 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     from qpservo.sim import simulate
 
     if not _MODELS:
+        # Fallbacks are counted in the records; keep their log lines off the progress bar.
+        logging.getLogger("qpservo").setLevel(logging.ERROR)
         _MODELS["robot"], _MODELS["camera"] = pa10(), pa10_camera()
     trace = simulate(
         _MODELS["robot"],
@@ -182,7 +185,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma list of marker sequences (default: slow,medium,fast)",
     )
     p.add_argument(
-        "--points", type=_csv_list(int, (1, 3, 4)), default=(1, 3), help="comma list of point sets: 1, 3, 4 (default 1,3)"
+        "--points",
+        type=_csv_list(int, (1, 3, 4)),
+        default=(1, 3),
+        help="comma list of point sets: 1, 3, 4 (default 1,3)",
     )
     p.add_argument(
         "--dt",
@@ -230,9 +236,7 @@ def make_cells(args: argparse.Namespace) -> list[Cell]:
         seqs, pts, dts, ctrls = QUICK["sequences"], QUICK["points"], QUICK["dt"], QUICK["controllers"]
     else:
         seqs, pts, dts, ctrls = args.sequences, args.points, args.dt, args.controllers
-    return [
-        Cell(s, int(n), float(d), c, args.tau, args.depth) for s in seqs for n in pts for d in dts for c in ctrls
-    ]
+    return [Cell(s, int(n), float(d), c, args.tau, args.depth) for s in seqs for n in pts for d in dts for c in ctrls]
 
 
 def _progress(iterable: Iterable[dict[str, Any]], total: int, quiet: bool) -> Iterator[dict[str, Any]]:
@@ -311,7 +315,8 @@ def markdown_summary(records: list[dict[str, Any]], *, dts: Sequence[float] = SU
                     hit = [r for r in mine if abs(r["dt"] - d) < 1e-12]
                     cells.append(f"{hit[0]['max_error_after_start_px']:.2f}" if hit else "")
                 times = np.concatenate([np.asarray(r.get("solve_times_us", []), dtype=float) for r in mine])
-                med = float(np.median(times)) if times.size else float(np.median([r["solve_time_median_us"] for r in mine]))
+                medians = [r["solve_time_median_us"] for r in mine]
+                med = float(np.median(times)) if times.size else float(np.median(medians))
                 cells += [
                     str(sum(r["velocity_violations"] for r in mine)),
                     str(sum(r["position_violations"] for r in mine)),
