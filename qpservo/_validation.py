@@ -58,7 +58,7 @@ def as_finite_float(value: float, name: str, *, units: str = "") -> float:
 
 
 def vector_fast(value: ArrayLike, name: str, n: int, *, units: str = "") -> FloatArray:
-    """:func:`as_float_array` for an ``(n,)`` vector, with a sub-microsecond path for the hot loop.
+    """`as_float_array` for an ``(n,)`` vector, with a sub-microsecond path for the hot loop.
 
     A float64 ndarray of the right shape whose squared norm is finite is returned as is (NaN and
     inf propagate into the norm); anything else goes through the full check.
@@ -74,7 +74,7 @@ def vector_fast(value: ArrayLike, name: str, n: int, *, units: str = "") -> Floa
 
 
 def matrix_fast(value: ArrayLike, name: str, rows: int | None, cols: int | None, *, units: str = "") -> FloatArray:
-    """:func:`as_float_array` for a 2-D array, with a fast path like :func:`vector_fast`."""
+    """`as_float_array` for a 2-D array, with a fast path like `vector_fast`."""
     if (
         type(value) is np.ndarray
         and value.dtype == np.float64

@@ -167,7 +167,7 @@ def _a_matrices(gains: FloatArray, delta: float) -> FloatArray:
 
 
 def _state_matrices(gain: float, delta: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """``(A, B, C, D)`` of the loop; see :func:`loop_system` for the state."""
+    """``(A, B, C, D)`` of the loop; see `loop_system` for the state."""
     A = _a_matrices(np.array([gain]), delta)[0]
     n = A.shape[0]
     B = np.zeros((n, 1))
@@ -222,8 +222,8 @@ def loop_system(
     tau
         Compute time ``τ`` [s], ``0 <= tau < dt``.
     form
-        ``"ss"`` for a :class:`control.StateSpace`, ``"tf"`` for a
-        :class:`control.TransferFunction` (built from the closed-form coefficients).
+        ``"ss"`` for a `control.StateSpace`, ``"tf"`` for a
+        `control.TransferFunction` (built from the closed-form coefficients).
 
     Returns
     -------
@@ -266,7 +266,7 @@ def loop_system(
 
 
 def loop_poles(gain: float, dt: float, *, tau: float = 0.0) -> ComplexArray:
-    """Closed-loop poles in the z-plane, computed by python-control from :func:`loop_system`.
+    """Closed-loop poles in the z-plane, computed by python-control from `loop_system`.
 
     Parameters
     ----------
@@ -361,7 +361,7 @@ def stable_gain_table(
     num: int = 101,
     method: Literal["closed", "numeric"] = "closed",
 ) -> tuple[FloatArray, FloatArray]:
-    """Tabulate :func:`max_stable_gain` against the delay fraction ``τ/ΔT``.
+    """Tabulate `max_stable_gain` against the delay fraction ``τ/ΔT``.
 
     Parameters
     ----------
@@ -371,7 +371,7 @@ def stable_gain_table(
     num
         Number of default delay fractions (ignored if ``delta`` is given), >= 1.
     method
-        Passed to :func:`max_stable_gain`.
+        Passed to `max_stable_gain`.
 
     Returns
     -------
@@ -446,7 +446,7 @@ def steady_state_error(
 
 
 class TrackingPrediction(NamedTuple):
-    """Predicted error trace, from :func:`predicted_tracking_error`.
+    """Predicted error trace, from `predicted_tracking_error`.
 
     Attributes
     ----------
@@ -467,7 +467,7 @@ class TrackingPrediction(NamedTuple):
 def predicted_tracking_error(w: ArrayLike, gain: float, dt: float, *, tau: float = 0.0) -> TrackingPrediction:
     """Simulate the linear loop's error for a per-period marker image motion ``w``.
 
-    Runs :func:`control.forced_response` of :func:`loop_system` from rest, one
+    Runs `control.forced_response` of `loop_system` from rest, one
     column of ``w`` at a time, so the result can be compared step by step with a
     simulated or measured error trace.
 
@@ -527,7 +527,7 @@ def predicted_tracking_error(w: ArrayLike, gain: float, dt: float, *, tau: float
 
 
 class VelocitySegments(NamedTuple):
-    """Runs of constant per-step displacement, from :func:`constant_velocity_segments`.
+    """Runs of constant per-step displacement, from `constant_velocity_segments`.
 
     Attributes
     ----------

@@ -29,7 +29,7 @@ class ServoStep(NamedTuple):
     Attributes
     ----------
     step
-        The solver's :class:`~qpservo.solvers.Step` (``step.dq`` [rad] is the command).
+        The solver's `Step` (``step.dq`` [rad] is the command).
     Z
         ``(2N, n)`` image Jacobian [px/rad].
     dU
@@ -61,7 +61,7 @@ class ImageServo:
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
         Depth used in the interaction matrix: a number [m], or ``"true"`` to use the depths given
-        to :meth:`step` each period.
+        to `step` each period.
     """
 
     def __init__(

@@ -1,7 +1,7 @@
 """One exception hierarchy for qpservo.
 
-Every error raised on purpose by qpservo derives from :class:`QpservoError`.
-Errors about bad arguments also derive from :class:`ValueError`, so code that
+Every error raised on purpose by qpservo derives from `QpservoError`.
+Errors about bad arguments also derive from `ValueError`, so code that
 already catches ``ValueError`` keeps working.  Each message names the argument
 and says what was expected (shape, range, units).
 """
@@ -69,7 +69,7 @@ class SolverError(QpservoError):
     message
         What went wrong.
     problem
-        The :class:`~qpservo.solvers.QPProblem` that failed, for inspection.
+        The `QPProblem` that failed, for inspection.
     """
 
     def __init__(self, message: str, *, problem: Any = None) -> None:

@@ -1,13 +1,13 @@
 """Figures of servo runs (matplotlib, headless).
 
-Every ``plot_*`` function returns a :class:`matplotlib.figure.Figure` built directly (no
+Every ``plot_*`` function returns a `matplotlib.figure.Figure` built directly (no
 ``pyplot``, so no global state and no display is needed) and, with ``path=...``, also saves it:
 the file's suffix picks the format (``.png`` or ``.svg``). Axes are labelled with units. The
-figures only display what a :class:`~qpservo.trace.Trace` (or a list of run records) holds; the
+figures only display what a `Trace` (or a list of run records) holds; the
 only arithmetic done here is scaling for display (joint limits to ``[-1, 1]``, seconds to
 milliseconds, unwrapping angles).
 
-:func:`figure_data` and :func:`figure_to_csv` read back the plotted lines of any of these figures,
+`figure_data` and `figure_to_csv` read back the plotted lines of any of these figures,
 so a figure can be saved together with exactly the data it shows.
 
 Importing this module imports matplotlib; ``import qpservo`` does not.
@@ -48,20 +48,20 @@ __all__ = [
     "save_figure",
 ]
 
-#: File suffixes :func:`save_figure` (and every ``path=`` argument) accepts.
+#: File suffixes `save_figure` (and every ``path=`` argument) accepts.
 FIGURE_FORMATS = (".png", ".svg")
 
 #: Resolution of saved PNG files [dots per inch].
 _DPI = 100
 
-#: Keys a record of :func:`plot_error_vs_dt` must have.
+#: Keys a record of `plot_error_vs_dt` must have.
 _RECORD_KEYS = ("sequence", "points", "dt", "controller")
 
 _PathLike = str | PathLike[str]
 
 
 class PlottedPoint(NamedTuple):
-    """One plotted sample of a figure, as returned by :func:`figure_data`.
+    """One plotted sample of a figure, as returned by `figure_data`.
 
     Attributes
     ----------
@@ -116,7 +116,7 @@ def save_figure(fig: Figure, path: _PathLike) -> Path:
     Raises
     ------
     ShapeError
-        If the suffix is not one of :data:`FIGURE_FORMATS`.
+        If the suffix is not one of `FIGURE_FORMATS`.
     """
     out = Path(path)
     suffix = out.suffix.lower()
@@ -198,7 +198,7 @@ def plot_joints(trace: Trace, *, title: str | None = None, path: _PathLike | Non
 def plot_tool_pose(trace: Trace, *, title: str | None = None, path: _PathLike | None = None) -> Figure:
     """Tool position and RobWork roll, pitch, yaw over time.
 
-    The angles are unwrapped (:func:`numpy.unwrap`) so a roll near ±π, which RobWork's RPY
+    The angles are unwrapped (`numpy.unwrap`) so a roll near ±π, which RobWork's RPY
     reports as jumps between −π and π, is drawn as the continuous angle it is. Unwrapping cannot
     remove the other discontinuity of RPY angles: where the pitch passes ±π/2 (gimbal lock) the
     representation switches to ``(roll ± π, ±π − pitch, yaw ± π)``, so roll and yaw jump by π and
@@ -360,7 +360,7 @@ def plot_prediction(
     """Simulated error against the loop analysis' prediction.
 
     With a two-column prediction (``e`` of shape ``(K, 2)``: the ``u`` and ``v`` error of one
-    point, ``target − pixel``, from :func:`qpservo.analysis.predicted_tracking_error`) each
+    point, ``target − pixel``, from `qpservo.analysis.predicted_tracking_error`) each
     coordinate gets its own axes and is compared with ``trace.target − trace.pixels`` of
     ``point``; a one-column prediction is compared with ``trace.step_error`` (so pass a
     prediction of the error's magnitude then). The quasi-static ``e_ss = w/λ`` is drawn dotted.
@@ -370,7 +370,7 @@ def plot_prediction(
     trace
         The simulated run.
     prediction
-        :class:`qpservo.analysis.TrackingPrediction` (``t``, ``e``, ``e_ss``) with one row a step.
+        `qpservo.analysis.TrackingPrediction` (``t``, ``e``, ``e_ss``) with one row a step.
     point
         Which tracked point the two-column prediction is for.
     title
@@ -443,7 +443,7 @@ def plot_error_vs_dt(
     Parameters
     ----------
     records
-        One mapping a run: the keys of :meth:`Trace.summary` (at least ``key``) plus
+        One mapping a run: the keys of `Trace.summary` (at least ``key``) plus
         ``sequence`` (str), ``points`` (int), ``dt`` [s] and ``controller`` (str).
     key
         The record value to plot [px], e.g. ``"max_error_px"`` or ``"max_error_after_start_px"``.
@@ -615,7 +615,7 @@ def _number(value: float) -> str:
 
 
 def figure_to_csv(fig: Figure, path: _PathLike, *, layout: Literal["auto", "wide", "long"] = "auto") -> Path:
-    """Write the plotted data of ``fig`` (:func:`figure_data`) to a CSV file.
+    """Write the plotted data of ``fig`` (`figure_data`) to a CSV file.
 
     Two layouts:
 

@@ -224,7 +224,7 @@ class Robot:
         return bool(((qa >= self.q_min - tol) & (qa <= self.q_max + tol)).all())
 
     def check_within_limits(self, q: ArrayLike, *, name: str = "q", tol: float = 0.0) -> FloatArray:
-        """Return ``q`` checked, or raise :class:`~qpservo.errors.JointLimitError` naming the joints outside."""
+        """Return ``q`` checked, or raise `JointLimitError` naming the joints outside."""
         qa = self.check_q(q, name=name)
         out = np.flatnonzero((qa < self.q_min - tol) | (qa > self.q_max + tol))
         if out.size:
@@ -274,7 +274,7 @@ class Robot:
         translation
             ``(3,)`` camera origin in the world [m].
         jacobian
-            ``(6, n)`` camera Jacobian in the camera frame, as :meth:`camera_jacobian`.
+            ``(6, n)`` camera Jacobian in the camera frame, as `camera_jacobian`.
         """
         qa = self.check_q(q)
         pin.computeJointJacobians(self.model, self.data, qa)

@@ -42,7 +42,7 @@ def rpy_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
 
 
 def rpy_from_rotation(R: ArrayLike) -> FloatArray:
-    """RobWork ``(roll, pitch, yaw)`` [rad] of a rotation, the inverse of :func:`rpy_matrix`."""
+    """RobWork ``(roll, pitch, yaw)`` [rad] of a rotation, the inverse of `rpy_matrix`."""
     r, p, y = pin.rpy.matrixToRpy(np.asarray(R, dtype=float))
     return np.array([y, p, r])
 

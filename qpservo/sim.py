@@ -3,7 +3,7 @@
 Each step k: move the marker to pose k, measure the tracked points' pixels, form the error
 ``dU = gain · (target − pixels)`` and ``Z``, get the step bounds for ``(dt, tau)``, solve, and apply
 ``dq`` to a kinematic robot. The loop is the same for every solver, so runs differ only in the
-solver. Measurement (projection here; rendering and detection in :mod:`qpservo.vision`) and a target
+solver. Measurement (projection here; rendering and detection in `qpservo.vision`) and a target
 motion estimate (feed-forward) plug in through small protocols.
 """
 
@@ -145,7 +145,7 @@ def simulate(
     sequence
         ``"slow"``, ``"medium"``, ``"fast"``, a motion file's path, or ``(K, 4, 4)`` marker poses.
     points
-        ``1``, ``3``, ``4`` or ``(N, 3)`` points in the Marker frame [m] (:func:`marker_points`).
+        ``1``, ``3``, ``4`` or ``(N, 3)`` points in the Marker frame [m] (`marker_points`).
     solver
         Any step solver (``PseudoInverse``, ``QP``, ...); reset at the start of the run.
     dt
@@ -165,7 +165,7 @@ def simulate(
     marker_start
         ``(4, 4)`` marker pose defining the target pixels; default the workcell's starting pose.
     measurement
-        Measurement source; default :class:`ProjectedPoints`.
+        Measurement source; default `ProjectedPoints`.
     feedforward
         Target motion estimate added to the error; default none.
     max_steps

@@ -1,10 +1,10 @@
 """The image task: for N tracked points, the image Jacobian ``Z = L · J_cam`` and the current pixels.
 
-``L`` (2N × 6) is the point-feature interaction matrix of :meth:`Camera.interaction_matrix` and
-``J_cam`` (6 × n) the camera Jacobian of :meth:`Robot.camera_jacobian`, both in the optical frame,
+``L`` (2N × 6) is the point-feature interaction matrix of `Camera.interaction_matrix` and
+``J_cam`` (6 × n) the camera Jacobian of `Robot.camera_jacobian`, both in the optical frame,
 so ``Z`` (2N × n) maps a joint step [rad] to the pixel change [px] of a point fixed in the world:
 ``Δs ≈ Z · dq``. The 2016 report wrote the same matrix as ``J_image · S(q) · J(q)`` in RobWork's
-CameraSim frame; see :func:`report_image_jacobian`.
+CameraSim frame; see `report_image_jacobian`.
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def task_from_pixels(
     camera
         The camera intrinsics.
     camera_jacobian
-        ``(6, n)`` camera Jacobian in the optical frame (:meth:`Robot.camera_jacobian`).
+        ``(6, n)`` camera Jacobian in the optical frame (`Robot.camera_jacobian`).
     pixels
         ``(N, 2)`` measured pixels [px].
     depths
@@ -164,7 +164,7 @@ def report_image_jacobian(
     fixed ``z = −depth``. ``J(q)`` is the world-frame (6 × n) Jacobian of the tool and
     ``S(q) = diag(Rᵀ, Rᵀ)`` with ``R`` the world-from-CameraSim rotation.
     This function exists to check qpservo's conventions against the report's (see tests and
-    ``docs/theory.md``): its ``Z`` equals :func:`image_task`'s with the u rows negated.
+    ``docs/theory.md``): its ``Z`` equals `image_task`'s with the u rows negated.
 
     Returns
     -------

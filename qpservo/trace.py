@@ -17,7 +17,7 @@ __all__ = ["LIMIT_TOL", "SUMMARY_KEYS", "Trace"]
 #: Tolerance of the limit-violation counts [rad] and [rad/s].
 LIMIT_TOL = 1e-9
 
-#: Keys of :meth:`Trace.summary`, in order.
+#: Keys of `Trace.summary`, in order.
 SUMMARY_KEYS = (
     "steps",
     "max_error_px",
@@ -123,7 +123,7 @@ class Trace:
         return np.asarray(((self.q < self.q_min - LIMIT_TOL) | (self.q > self.q_max + LIMIT_TOL)).any(axis=1))
 
     def summary(self) -> dict[str, Any]:
-        """Per-run figures (the keys of :data:`SUMMARY_KEYS`).
+        """Per-run figures (the keys of `SUMMARY_KEYS`).
 
         ``max_error_px`` and ``rms_error_px`` are the max and RMS over steps of e_k (lost steps left
         out); ``max_error_after_start_px`` the max excluding step 0, whose error is the marker's
@@ -158,7 +158,7 @@ class Trace:
 
     @classmethod
     def from_npz(cls, path: str | PathLike[str]) -> Trace:
-        """Load a trace written by :meth:`to_npz`."""
+        """Load a trace written by `to_npz`."""
         import json
 
         with np.load(Path(path), allow_pickle=False) as data:

@@ -22,7 +22,7 @@ def pa10() -> Robot:
     """The Mitsubishi PA10 7-DOF arm of the 2016 workcell, with its camera.
 
     Loaded from the shipped ``pa10.urdf`` (written from RobWork's ``pa10.xml`` and
-    ``ScenePA10RoVi1.wc.xml`` in SI units) through :meth:`Robot.from_urdf`. The world frame is
+    ``ScenePA10RoVi1.wc.xml`` in SI units) through `Robot.from_urdf`. The world frame is
     the workcell's WORLD; the camera frame ``"camera"`` is the workcell's ``Camera`` frame
     (optical: x right, y down, z forward); ``"camera_sim"`` is RobWork's CameraSim (turned 180°
     about x). Limits: position, velocity and acceleration as in ``pa10.xml``; home is ``Home``.

@@ -1,8 +1,8 @@
 """Step solvers: ``solver.solve(Z, dU, bounds) -> Step``.
 
-- :class:`PseudoInverse` — the 2016 baseline (least-norm step, then saturation).
-- :class:`DampedLeastSquares` — damped least squares, then saturation.
-- :class:`QP` — qpservo's controller: a bounded least-squares QP on a real QP backend.
+- `PseudoInverse` — the 2016 baseline (least-norm step, then saturation).
+- `DampedLeastSquares` — damped least squares, then saturation.
+- `QP` — qpservo's controller: a bounded least-squares QP on a real QP backend.
 """
 
 from __future__ import annotations

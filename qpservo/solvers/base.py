@@ -45,7 +45,7 @@ class Step:
     dq
         ``(n,)`` joint step [rad], always finite.
     status
-        A :class:`StepStatus`.
+        A `StepStatus`.
     solve_time
         Wall-clock time of ``solve`` [s].
     objective
@@ -75,7 +75,7 @@ class Step:
 
 @runtime_checkable
 class StepSolver(Protocol):
-    """Anything that turns ``(Z, dU, bounds)`` into a :class:`Step`."""
+    """Anything that turns ``(Z, dU, bounds)`` into a `Step`."""
 
     name: str
 

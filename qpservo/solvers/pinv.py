@@ -169,7 +169,7 @@ class DampedLeastSquares:
     damping
         ``λ`` [px/rad], ``> 0``: directions of ``Z`` with singular value well below ``λ`` are damped.
     saturation
-        As :class:`PseudoInverse`; default ``"scale"``.
+        As `PseudoInverse`; default ``"scale"``.
     """
 
     def __init__(self, damping: float, *, saturation: Saturation = "scale") -> None:

@@ -6,8 +6,8 @@
 in the standard form ``min ½ xᵀ H x + fᵀ x``, divided through by ``scale`` = the mean diagonal of
 ``ZᵀZ`` so that ``H`` is of order 1 whatever the camera and robot: solver tolerances then mean the
 same on every problem, and the answer does not change.  Only the box is needed by the image task today;
-:class:`LinearInequality` rows (field-of-view constraints, joint-limit dampers, acceleration limits)
-and :class:`QuadraticTerm` objectives (a posture term) plug in without changing any backend.
+`LinearInequality` rows (field-of-view constraints, joint-limit dampers, acceleration limits)
+and `QuadraticTerm` objectives (a posture term) plug in without changing any backend.
 """
 
 from __future__ import annotations
@@ -160,13 +160,13 @@ def build_qp(
     Parameters
     ----------
     regularization
-        Relative weight of ``½ρ‖dq‖²`` (see :func:`regularization_weight`), ``> 0``.
+        Relative weight of ``½ρ‖dq‖²`` (see `regularization_weight`), ``> 0``.
     terms
         Extra objective terms.
     constraints
         Extra inequality rows.
     scale
-        The mean diagonal of ``ZᵀZ`` if the caller has it already (see :func:`regularization_weight`).
+        The mean diagonal of ``ZᵀZ`` if the caller has it already (see `regularization_weight`).
     """
     reg = as_finite_float(regularization, "regularization")
     if reg <= 0.0:

@@ -62,7 +62,7 @@ class QP:
     ----------
     backend
         ``"daqp"``, ``"proxqp"``, ``"osqp"``, any installed qpsolvers solver name, or
-        ``"qpsolvers:NAME"``; see :func:`qpservo.solvers.available_backends`.
+        ``"qpsolvers:NAME"``; see `qpservo.solvers.available_backends`.
     regularization
         Relative weight of ``½ρ‖dq‖²`` in the stated objective: ρ = ``regularization`` × mean
         diagonal of ``ZᵀZ`` [px²/rad²].
@@ -72,15 +72,15 @@ class QP:
     tolerance
         Backend tolerance (feasibility/optimality, in the solver's own sense).
     terms
-        Extra objective terms (:class:`~qpservo.solvers.QuadraticTerm`).
+        Extra objective terms (`QuadraticTerm`).
     constraints
-        Extra inequality rows (:class:`~qpservo.solvers.LinearInequality`).
+        Extra inequality rows (`LinearInequality`).
     unconstrained_check
         Return the unconstrained minimiser without calling the backend when it is feasible.
     polish
         Re-solve the free joints exactly once the backend has found the active set.
     strict
-        Raise :class:`~qpservo.errors.SolverError` (carrying the problem) instead of falling back.
+        Raise `SolverError` (carrying the problem) instead of falling back.
     """
 
     def __init__(
@@ -120,7 +120,7 @@ class QP:
         self._was_active = False
 
     def build(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> QPProblem:
-        """The :class:`~qpservo.solvers.QPProblem` handed to the backend for ``(Z, dU, bounds)``."""
+        """The `QPProblem` handed to the backend for ``(Z, dU, bounds)``."""
         Za, dUa = check_problem(Z, dU, bounds)
         return build_qp(
             Za, dUa, bounds, regularization=self.solver_regularization, terms=self.terms, constraints=self.constraints
@@ -265,7 +265,7 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
     """Make the backend's answer exact: primal active-set iterations warm-started from it.
 
     Starting from ``x`` clipped into the box, with the working set of joints on (within a small
-    tolerance of) a bound, each iteration solves the free joints exactly (:func:`_free_solve`),
+    tolerance of) a bound, each iteration solves the free joints exactly (`_free_solve`),
     then either steps to the nearest blocking bound (adding it) or, if the point is feasible,
     drops the bound whose multiplier has the wrong sign; it stops when the KKT conditions hold
     (Nocedal & Wright, Numerical Optimization, §16.3). A backend that found the right active set

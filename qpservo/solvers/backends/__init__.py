@@ -65,7 +65,7 @@ def available_backends() -> list[str]:
 
 
 def make_backend(name: str, *, tolerance: float) -> QPBackend:
-    """Create the backend called ``name`` (see :func:`available_backends`).
+    """Create the backend called ``name`` (see `available_backends`).
 
     Raises
     ------
