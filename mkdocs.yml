@@ -5,6 +5,9 @@ docs_dir: docs
 strict: true
 exclude_docs: |
   /make_figures.py
+not_in_nav: |
+  /figures/seed/summary.md
+  /results/
 
 theme:
   name: material
@@ -24,9 +27,9 @@ nav:
   - Theory: theory.md
   - API reference: api.md
   - Analysis: analysis.md
-  - Vision: vision.md
+  # - Vision: vision.md
   # Add when the page lands (mkdocs --strict fails on a nav entry whose file is missing):
-  # - Benchmarks: benchmarks.md
+  - Benchmarks: benchmarks.md
   - Reproducing 2016: reproducing-2016.md
 
 plugins:
@@ -62,6 +65,9 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.inlinehilite
   - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: [docs]
+      check_paths: true
   - pymdownx.arithmatex:
       generic: true
 

@@ -90,6 +90,12 @@ class ImageServo:
             if d <= 0.0:
                 raise DepthError(f'depth: expected a depth > 0 m or "true", got {d}')
             self._fixed = np.full(self.target.shape[0], d)
+        # Hot-path caches: the solver's unchecked entry point (the servo builds Z, dU and the
+        # bounds itself, finite by construction) and the limits.
+        self._solve = getattr(solver, "solve_trusted", solver.solve)
+        self._limits = (robot.v_max, robot.q_min, robot.q_max)
+        self._intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy)
+        self._n = self.target.shape[0]
 
     @property
     def n_points(self) -> int:
@@ -138,13 +144,13 @@ class ImageServo:
         span = motion_time(dt, tau)
         robot = self.robot
         qa = robot.check_q(q)
-        uv = matrix_fast(pixels, "pixels", self.n_points, 2, units="[px]")
+        uv = matrix_fast(pixels, "pixels", self._n, 2, units="[px]")
         if self._fixed is not None:
             z = self._fixed
         else:
             if depths is None:
                 raise DepthError('depths: this servo uses depth="true"; give the (N,) depths [m] each step')
-            z = vector_fast(depths, "depths", self.n_points, units="[m]")
+            z = vector_fast(depths, "depths", self._n, units="[m]")
             if (z <= 0.0).any():
                 raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
         J = robot.camera_jacobian(qa) if jacobian is None else matrix_fast(jacobian, "jacobian", 6, robot.n)
@@ -152,10 +158,12 @@ class ImageServo:
         if feedforward is not None:
             err = err + as_float_array(feedforward, "feedforward", self.target.shape, units="[px]")
         dU = self.gain * err.reshape(-1)
-        cam = self.camera
-        Z = _interaction(cam.fx, cam.fy, cam.cx, cam.cy, uv, z) @ J
-        vel = robot.v_max * span
-        lb = np.maximum(-vel, np.minimum(robot.q_min - qa, 0.0))
-        ub = np.minimum(vel, np.maximum(robot.q_max - qa, 0.0))
-        bounds = _bounds_unchecked(lb, ub, -vel, vel)
-        return ServoStep(self.solver.solve(Z, dU, bounds), Z, dU, bounds)
+        fx, fy, cx, cy = self._intrinsics
+        Z = _interaction(fx, fy, cx, cy, uv, z) @ J
+        v_max, q_min, q_max = self._limits
+        vel = v_max * span
+        nvel = -vel
+        lb = np.maximum(nvel, np.minimum(q_min - qa, 0.0))
+        ub = np.minimum(vel, np.maximum(q_max - qa, 0.0))
+        bounds = _bounds_unchecked(lb, ub, nvel, vel)
+        return ServoStep(self._solve(Z, dU, bounds), Z, dU, bounds)

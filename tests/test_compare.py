@@ -104,3 +104,17 @@ def test_help_explains_every_flag() -> None:
         "--scheduler",
     ):
         assert flag in proc.stdout
+
+
+def test_cells_run_on_a_dask_cluster() -> None:
+    distributed = pytest.importorskip("dask.distributed")
+    from benchmarks.compare import Cell, run_cell, run_cells
+
+    cells = [Cell("fast", 1, 0.05, "pinv-scale", 0.0, 0.5), Cell("fast", 3, 0.01, "qp-daqp", 0.0, 0.5)]
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        records = run_cells(cells, workers=1, scheduler=cluster.scheduler_address, quiet=True)
+    assert [r["controller"] for r in records] == ["pinv-scale", "qp-daqp"]
+    local = run_cell(cells[1])
+    assert records[1]["max_error_px"] == local["max_error_px"]

@@ -137,8 +137,13 @@ class PseudoInverse:
 
     def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
         """Least-norm step for ``Z`` (2N, n) [px/rad] and ``dU`` (2N,) [px], saturated; see class docs."""
-        t0 = time.perf_counter()
         Za, dUa = check_problem(Z, dU, bounds)
+        return self.solve_trusted(Za, dUa, bounds)
+
+    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+        t0 = time.perf_counter()
+        Za, dUa = Z, dU
         dq = least_norm_step(Za, dUa)
         dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
         status = StepStatus.UNBOUNDED if self.saturation == "none" else StepStatus.OPTIMAL
@@ -184,8 +189,13 @@ class DampedLeastSquares:
 
     def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
         """Damped step for ``Z`` (2N, n) [px/rad] and ``dU`` (2N,) [px], saturated."""
-        t0 = time.perf_counter()
         Za, dUa = check_problem(Z, dU, bounds)
+        return self.solve_trusted(Za, dUa, bounds)
+
+    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+        t0 = time.perf_counter()
+        Za, dUa = Z, dU
         dq = least_norm_step(Za, dUa, damping=self.damping)
         dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
         status = StepStatus.SATURATED if changed else StepStatus.OPTIMAL

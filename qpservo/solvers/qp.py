@@ -128,8 +128,13 @@ class QP:
 
     def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
         """Solve the step QP for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds`` [rad]."""
-        t0 = time.perf_counter()
         Za, dUa = check_problem(Z, dU, bounds)
+        return self.solve_trusted(Za, dUa, bounds)
+
+    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+        t0 = time.perf_counter()
+        Za, dUa = Z, dU
         simple = not self.terms
         scale = _mean_diagonal(Za)
         rho = self.regularization * scale
@@ -152,7 +157,18 @@ class QP:
         )
         result = self.backend.solve(problem, x0=self._last)
         x = result.x
-        if not result.ok or x is None or x.shape != (problem.n,) or not np.isfinite(x).all():
+        message = ""
+        usable = x is not None and x.shape == (problem.n,) and bool(np.isfinite(x).all())
+        if usable and not result.ok and self.polish and simple and problem.m == 0:
+            # A backend that stopped short ("solved inaccurate", iteration limit) may still have found
+            # the active set: the exact polish verifies the KKT conditions, or the step falls back.
+            assert x is not None
+            verified = _polish(Za, dUa, problem, x, rho)
+            if verified is not None:
+                message = f"{self.backend.name}: {result.status}; answer completed and verified by the exact polish"
+                result = result._replace(ok=True)
+                x = verified
+        if not result.ok or x is None or not usable:
             why = f"{self.backend.name} failed: {result.status}"
             if x is not None and x.shape == (problem.n,) and not np.isfinite(x).all():
                 why += " (non-finite answer)"
@@ -164,12 +180,12 @@ class QP:
             return self._step(
                 Za, dUa, bounds, dq, StepStatus.FALLBACK, t0, fallback=True, iterations=result.iterations, message=why
             )
-        if self.polish and simple and problem.m == 0:
+        if self.polish and simple and problem.m == 0 and not message:
             polished = _polish(Za, dUa, problem, x, rho)
             if polished is not None:
                 x = polished
         overshoot = max(float((lb - x).max()), float((x - ub).max()), 0.0)
-        status, message = StepStatus.OPTIMAL, ""
+        status = StepStatus.OPTIMAL
         if overshoot > PROJECTION_TOL:
             status = StepStatus.PROJECTED
             message = f"{self.backend.name} overshot a bound by {overshoot:.3g} rad; projected into [lb, ub]"
