@@ -27,7 +27,7 @@ nav:
   - Theory: theory.md
   - API reference: api.md
   - Analysis: analysis.md
-  # - Vision: vision.md
+  - Vision: vision.md
   # Add when the page lands (mkdocs --strict fails on a nav entry whose file is missing):
   - Benchmarks: benchmarks.md
   - Reproducing 2016: reproducing-2016.md

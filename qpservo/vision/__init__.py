@@ -2,20 +2,31 @@
 
 Importing this subpackage imports OpenCV (``cv2``); ``import qpservo`` does not.
 
+* `render_view`: the camera's 1024×768 view of the plate (a few ms).
+* `detect_marker1`: the four circle centres with sub-pixel accuracy, or
+  `qpservo.errors.MarkerNotFound` saying why (about 1.2 ms a frame);
+  `MarkerTracker` and `refit_marker1` look near the last detection first.
+* `perspective_bias`, `projected_ellipse_centres`, `projected_circle_centres`:
+  where the detector should find the circles, and how far that is from the
+  projections of their 3-D centres; `estimate_marker_pose` removes the
+  difference from a detection and gives the plate's pose and depths.
+* `marker1_circle_centres`, `marker1_geometry`, `marker1_texture`: the
+  marker's geometry, measured from the shipped texture.
+
 Conventions
 -----------
 * Poses are ``(4, 4)`` float64 world-from-frame homogeneous transforms; the
   camera pose is that of its optical frame (x right, y down, z forward).
 * Images are ``(height, width, 3)`` uint8 BGR arrays (OpenCV's order); pixel
   ``(0, 0)`` is the centre of the top-left pixel, u right, v down, the same as
-  :class:`qpservo.camera.Camera`.
+  `qpservo.camera.Camera`.
 * The four circles are ordered red first (printed top-left), then printed
   top-right, bottom-right, bottom-left: clockwise in an image of the printed face.
 """
 
 from __future__ import annotations
 
-from .detect import Detection, MarkerTracker, detect_marker1
+from .detect import Detection, MarkerTracker, detect_marker1, refit_marker1
 from .marker import (
     MARKER1_PIXEL_SIZE,
     MARKER1_PLATE_SIZE,
@@ -27,6 +38,7 @@ from .marker import (
     marker1_texture,
     texture_to_marker,
 )
+from .pose import MarkerPoseEstimate, estimate_marker_pose
 from .render import (
     camera_from_marker,
     marker_homography,
@@ -42,9 +54,11 @@ __all__ = [
     "MARKER1_TEXTURE_OFFSET",
     "Detection",
     "Marker1Geometry",
+    "MarkerPoseEstimate",
     "MarkerTracker",
     "camera_from_marker",
     "detect_marker1",
+    "estimate_marker_pose",
     "marker1_circle_centres",
     "marker1_geometry",
     "marker1_plate_corners",
@@ -53,6 +67,7 @@ __all__ = [
     "perspective_bias",
     "projected_circle_centres",
     "projected_ellipse_centres",
+    "refit_marker1",
     "render_view",
     "texture_to_marker",
 ]

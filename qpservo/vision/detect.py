@@ -2,47 +2,49 @@
 
 Method
 ------
-1. **Coarse search** on a copy shrunk 4× (area averaging), in HSV.  Pixels are
-   classed as plate green, circle red or circle blue by hue windows with wide
-   margins around the colours seen both in the rendered texture and in real
-   photos of the print (OpenCV hue units, 0-180):
+1. **Coarse search** on a copy shrunk 4× (area averaging, two 2× steps), in
+   HSV.  Pixels are classed as plate green, circle red or circle blue by hue
+   windows with wide margins around the colours seen both in the rendered
+   texture and in the real photos of the print (OpenCV units: hue 0-180,
+   saturation S and value V 0-255):
 
-   ========  =============  ================  ========================
-   class     hue window     seen (photos)     seen (texture)
-   ========  =============  ================  ========================
-   green     35-95          50-77             60
-   red       ≤ 15 or ≥ 165  3-7               0
-   blue      100-140        110-120           120
-   ========  =============  ================  ========================
+   | class | hue window     | S, V at least | seen in the photos (H; S, V)  | texture |
+   |-------|----------------|---------------|-------------------------------|---------|
+   | green | 35-95          | 40, 20        | 50-77; S ≥ 63, V ≥ 74         | 60      |
+   | red   | ≤ 15 or ≥ 165  | 100, 30       | 3-7; S ≥ 178, V ≥ 116         | 0       |
+   | blue  | 100-140        | 60, 8         | 110-120; S ≥ 102, V ≥ 34      | 120     |
 
-   with saturation ≥ 40 / 100 / 60 and value ≥ 30 / 40 / 15 (photos: plate
-   S ≥ 63, V ≥ 74; red S ≥ 178; blue S ≥ 102, V ≥ 34).
-2. **Plate check**: a circle candidate is a *hole* of a green region, i.e. a
-   4-connected non-green component that does not touch the border and is
-   enclosed by one 8-connected green region.  This is what rejects red or blue
-   objects off the plate (an orange spoon has the same hue as the red circle).
-   Holes are coloured by the majority of their red / blue pixels; holes much
-   smaller than the largest one (< 15 % of its area) are ignored as specks.
-   Exactly one red and three blue holes must lie on one green region (or, if
-   no region has them, on all green regions together, e.g. a plate cut in two
-   by a cable).
+   Hue alone does not tell the red circle from an orange spoon (hue 8), so:
+2. **Plate check**: a circle candidate is a *hole* of a green region (the
+   contours of the green mask, ``RETR_CCOMP``): a non-green region entirely
+   enclosed by green.  A hole takes the colour of most of its pixels if at
+   least a quarter of them have it and four times more than the other circle
+   colour; holes smaller than 15 % of the largest coloured one are ignored as
+   specks.  Exactly one red and three blue holes must lie in one green region
+   (or, if no region has them, in all green regions together: a plate cut in
+   two by a thin cable).  Otherwise `MarkerNotFound` says what was found.
 3. **Sub-pixel refinement** at full resolution, in a window around each hole:
-   the green channel (high on the plate, low on both circle colours) is
-   thresholded half-way between the two class means of an Otsu split, the
-   contour around the hole's centre is traced and an ellipse is fitted to it
-   (``cv2.fitEllipse``).  The centre of that ellipse is reported.
-4. **Consistency checks**: every contour fits its ellipse (RMS distance and
-   area ratio), the four radii agree within a factor 2, the four centres form
-   a convex quadrilateral whose sides are 2-4.5 radii long (3.0 on the print),
-   and the order is unambiguous: the blue circle diagonal to the red one is
-   the one whose line from the red circle separates the other two.
+   a channel with high contrast between plate and circle (G for blue, and
+   (G − R)/2 + 128 for red) is thresholded half-way between the two class
+   means of an Otsu split, the contour around the hole's centre is traced,
+   and the ellipse with the same area moments as that contour is taken: its
+   centre is reported.  For an ellipse this equals a least-squares ellipse
+   fit to the edge, and it is cheaper.
+4. **Consistency checks**: every contour is an ellipse (RMS edge distance
+   ≤ max(0.6 px, 4 % of the radius); area over that of its moment ellipse
+   ≥ 0.95, which is 1 for an ellipse and 0.955 for a square), the four radii
+   agree within a factor 2, the centres form a convex quadrilateral whose
+   mean side is 2-4.5 radii (2.97 on the print), and the order is
+   unambiguous: exactly one blue circle's line from the red one separates the
+   other two, each by at least 15 % of that diagonal.
 
 Order: red, then clockwise in the image (u right, v down): for the printed
 face this is printed top-left, top-right, bottom-right, bottom-left.
 
 The reported centres are ellipse centres; under perspective they differ from
 the projections of the circles' 3-D centres by the perspective bias (see
-:func:`qpservo.vision.perspective_bias`).
+`qpservo.vision.perspective_bias`, and `qpservo.vision.estimate_marker_pose`
+to remove it).
 """
 
 from __future__ import annotations
@@ -51,25 +53,25 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .._validation import FloatArray
 from ..errors import MarkerNotFound, ShapeError
 
-__all__ = ["Detection", "MarkerTracker", "detect_marker1"]
+__all__ = ["Detection", "MarkerTracker", "detect_marker1", "refit_marker1"]
 
 log = logging.getLogger(__name__)
 
 # HSV windows (OpenCV 8-bit units: H 0..180, S and V 0..255); see the module docstring.
-_GREEN_LO = (35, 40, 30)
+_GREEN_LO = (35, 40, 20)
 _GREEN_HI = (95, 255, 255)
-_RED_LO1, _RED_HI1 = (0, 100, 40), (15, 255, 255)
-_RED_LO2, _RED_HI2 = (165, 100, 40), (180, 255, 255)
-_BLUE_LO, _BLUE_HI = (100, 60, 15), (140, 255, 255)
+_RED_LO1, _RED_HI1 = (0, 100, 30), (15, 255, 255)
+_RED_LO2, _RED_HI2 = (165, 100, 30), (180, 255, 255)
+_BLUE_LO, _BLUE_HI = (100, 60, 8), (140, 255, 255)
 
 _SPECK_FRACTION = 0.15  # holes smaller than this fraction of the largest coloured hole are ignored
 _COLOUR_MIN_FRACTION = 0.25  # at least this fraction of a hole must carry its colour
@@ -78,7 +80,8 @@ _MAX_RADIUS_RATIO = 2.0  # largest / smallest circle radius
 _SIDE_RADIUS_RANGE = (2.0, 4.5)  # side of the centre quadrilateral / mean radius (print: 2.97)
 _MIN_SEPARATION = 0.15  # distance of a corner from the opposite diagonal / diagonal length
 _MAX_FIT_RMS = (0.6, 0.04)  # contour-to-ellipse RMS ≤ max(0.6 px, 0.04 · radius)
-_FILL_RANGE = (0.93, 1.07)  # contour area / ellipse area
+_FILL_RANGE = (0.95, 1.01)  # contour area / area of its moment ellipse (≤ 1; 1 for an ellipse, 0.955 for a square)
+_EDGE_INSET = 0.45  # the traced boundary-pixel centres lie this far inside the edge [px]
 
 
 @dataclass(frozen=True)
@@ -91,16 +94,20 @@ class Detection:
         ``(4, 2)`` ellipse centres ``(u, v)`` [px], red first then clockwise in
         the image.
     axes
-        ``(4, 2)`` semi-axes of the fitted ellipses, major then minor [px].
+        ``(4, 2)`` semi-axes of the ellipses, major then minor [px] (to the
+        50 % level of the edge, within about 0.1 px on rendered frames).
     angles
-        ``(4,)`` direction of each major axis [rad], from +u towards +v.
+        ``(4,)`` direction of each major axis [rad] in ``[-π/2, π/2)``, from
+        +u towards +v.
     fit_rms
-        ``(4,)`` RMS distance of the traced edge points from the fitted
-        ellipse [px] (about 0.2-0.35 px for a clean edge; it includes the
-        ±0.5 px quantisation of a pixel contour).
+        ``(4,)`` RMS distance of the traced edge pixels from the ellipse [px]:
+        about 0.25-0.45 px for a clean edge (it includes the ±0.5 px
+        quantisation of a pixel contour); above max(0.6 px, 4 % of the
+        radius) the circle is rejected.
     fill_ratio
-        ``(4,)`` area of the traced contour over the area of its ellipse (1 for
-        a clean ellipse; an occluded circle is below).
+        ``(4,)`` area of the traced contour over that of the ellipse with its
+        second moments: 1 for an ellipse, less for any other shape (0.955 for a
+        square); below 0.95 the circle is rejected.
     elapsed
         Wall-clock time of the detection [s].
     roi
@@ -155,10 +162,10 @@ def _check_roi(roi: Sequence[float], width: int, height: int) -> tuple[int, int,
         raise ShapeError(f"roi: expected (x, y, width, height) [px], got {roi!r}") from exc
     if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
         raise ShapeError(f"roi: expected finite (x, y, width, height) with width, height > 0 [px], got {roi!r}")
-    x0 = max((math.floor(x)), 0)
-    y0 = max((math.floor(y)), 0)
-    x1 = min((math.ceil(x + w)), width)
-    y1 = min((math.ceil(y + h)), height)
+    x0 = max(math.floor(x), 0)
+    y0 = max(math.floor(y), 0)
+    x1 = min(math.ceil(x + w), width)
+    y1 = min(math.ceil(y + h), height)
     if x1 - x0 < 16 or y1 - y0 < 16:
         raise MarkerNotFound(f"roi {roi!r} leaves less than 16 × 16 px inside the {width} × {height} image")
     return x0, y0, x1 - x0, y1 - y0
@@ -169,7 +176,7 @@ def _shrink(img: NDArray[np.uint8], factor: int) -> NDArray[np.uint8]:
     out = img
     while factor > 1:
         h, w = out.shape[:2]
-        out = cv2.resize(out, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        out = np.asarray(cv2.resize(out, (w // 2, h // 2), interpolation=cv2.INTER_AREA), dtype=np.uint8)
         factor //= 2
     return out
 
@@ -184,57 +191,65 @@ class _Hole:
     area: int
     centroid: tuple[float, float]
     colour: str  # "red", "blue" or "other"
-    plate: int
+    plate: int  # index of the enclosing green region's outline
+    plate_at_border: bool  # whether that green region touches the border of the searched image
 
 
 @dataclass
 class _Circle:
-    centre: NDArray[np.float64]
+    centre: tuple[float, float]
     axes: tuple[float, float]
     angle: float
     rms: float
     fill: float
-    hole: _Hole = field(repr=False)
+    colour: str
 
 
 def _holes(small: NDArray[np.uint8], min_area: float) -> tuple[list[_Hole], int]:
     """Red, blue and other holes of the green regions in the shrunk image; also the number of green pixels.
 
-    A hole is an 8-connected non-green component that does not touch the border; it is therefore
-    enclosed by a 4-connected green ring, whose region (4-connected) is the hole's plate.
+    The green mask's contours (``RETR_CCOMP``) give each green region's outline and its holes: the
+    non-green regions it encloses.  A hole's plate is the green region around it.
     """
     hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
     green = cv2.inRange(hsv, _GREEN_LO, _GREEN_HI)
     n_green = int(cv2.countNonZero(green))
     if n_green < 4 * min_area:
         return [], n_green
-    _, lab, stats, cents = cv2.connectedComponentsWithStats(cv2.bitwise_not(green), connectivity=8)
-    H, W = green.shape
-    x, y, w, h, a = (stats[:, i] for i in range(5))
-    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (a >= min_area)
-    inner[0] = False
-    idx = np.flatnonzero(inner)
-    if idx.size == 0:
+    contours, hierarchy = cv2.findContours(green, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
         return [], n_green
-    _, glab = cv2.connectedComponents(green, connectivity=4)
     holes = []
-    for i in idx:
-        xi, yi, wi, hi, ai = (int(v) for v in stats[i])
-        sl = (slice(yi, yi + hi), slice(xi, xi + wi))
-        mine = lab[sl] == i
-        box = hsv[sl]
+    H, W = green.shape
+    at_border: dict[int, bool] = {}
+    for i in np.flatnonzero(hierarchy[0, :, 3] >= 0):
+        contour = contours[int(i)]
+        if cv2.contourArea(contour) < min_area:
+            continue
+        xi, yi, wi, hi = cv2.boundingRect(contour)
+        box = hsv[yi : yi + hi, xi : xi + wi]
+        inside = np.zeros((hi, wi), dtype=np.uint8)
+        cv2.drawContours(inside, [contour], 0, 255, thickness=cv2.FILLED, offset=(-xi, -yi))
+        cv2.bitwise_and(inside, cv2.bitwise_not(green[yi : yi + hi, xi : xi + wi]), dst=inside)
+        m = cv2.moments(inside, binaryImage=True)
+        area = m["m00"]
+        if area < min_area:
+            continue
         red = cv2.bitwise_or(cv2.inRange(box, _RED_LO1, _RED_HI1), cv2.inRange(box, _RED_LO2, _RED_HI2))
-        n_red = int(np.count_nonzero(red[mine]))
-        n_blue = int(np.count_nonzero(cv2.inRange(box, _BLUE_LO, _BLUE_HI)[mine]))
+        n_red = cv2.countNonZero(cv2.bitwise_and(red, inside))
+        n_blue = cv2.countNonZero(cv2.bitwise_and(cv2.inRange(box, _BLUE_LO, _BLUE_HI), inside))
         colour = "other"
-        need = _COLOUR_MIN_FRACTION * ai
+        need = _COLOUR_MIN_FRACTION * area
         if n_red >= need and n_red >= _COLOUR_DOMINANCE * n_blue:
             colour = "red"
         elif n_blue >= need and n_blue >= _COLOUR_DOMINANCE * n_red:
             colour = "blue"
-        first = int(np.argmax(mine[0]))  # leftmost pixel of the hole in its top row
-        plate = int(glab[yi, xi + first - 1])  # its left neighbour is green
-        holes.append(_Hole(int(i), xi, yi, wi, hi, ai, (float(cents[i, 0]), float(cents[i, 1])), colour, plate))
+        centroid = (xi + m["m10"] / area, yi + m["m01"] / area)
+        plate = int(hierarchy[0, i, 3])
+        if plate not in at_border:
+            px, py, pw, ph = cv2.boundingRect(contours[plate])
+            at_border[plate] = px == 0 or py == 0 or px + pw == W or py + ph == H
+        holes.append(_Hole(int(i), xi, yi, wi, hi, int(area), centroid, colour, plate, at_border[plate]))
     return holes, n_green
 
 
@@ -267,103 +282,161 @@ def _select(holes: list[_Hole]) -> list[_Hole]:
     what = "too many circles" if n_red > 1 or n_blue > 3 else "not enough circles"
     extra = f", and {n_other} hole(s) of another colour (covered or occluded circle?)" if n_other else ""
     where = f" (best of {len(plates)} green regions)" if len(plates) > 1 else ""
+    border = ""
+    if what == "not enough circles" and best[0].plate_at_border:
+        border = "; the plate runs off the searched image, and circles cut by its border are not counted"
     raise MarkerNotFound(
         f"{what}: found {n_red} red and {n_blue} blue circle(s) inside the green plate{where}{extra};"
-        " expected 1 red and 3 blue"
+        f" expected 1 red and 3 blue{border}"
     )
+
+
+def _colour_name(bgr: Sequence[float]) -> str:
+    """Class of one mean colour by the HSV windows: "red", "blue", "green" or "other"."""
+    px = np.clip(np.rint(np.asarray(bgr, dtype=np.float64)), 0, 255).astype(np.uint8).reshape(1, 1, 3)
+    hsv = cv2.cvtColor(px, cv2.COLOR_BGR2HSV)
+    for name, lo, hi in (
+        ("red", _RED_LO1, _RED_HI1),
+        ("red", _RED_LO2, _RED_HI2),
+        ("blue", _BLUE_LO, _BLUE_HI),
+        ("green", _GREEN_LO, _GREEN_HI),
+    ):
+        if cv2.inRange(hsv, lo, hi)[0, 0]:
+            return name
+    return "other"
 
 
 def _otsu_mid_level(win: NDArray[np.uint8]) -> tuple[float, float, float]:
     """Otsu split of a window; returns (dark mean, bright mean, their midpoint) [grey levels]."""
     _, dark_mask = cv2.threshold(win, 0, 255, cv2.THRESH_BINARY_INV | cv2.THRESH_OTSU)
+    n = win.size
     n_dark = cv2.countNonZero(dark_mask)
-    if n_dark == 0 or n_dark == win.size:
-        m = float(cv2.mean(win)[0])
-        return m, m, m
+    total = float(cv2.mean(win)[0])
+    if n_dark == 0 or n_dark == n:
+        return total, total, total
     dark = float(cv2.mean(win, mask=dark_mask)[0])
-    bright = float(cv2.mean(win, mask=cv2.bitwise_not(dark_mask))[0])
+    bright = (total * n - dark * n_dark) / (n - n_dark)
     return dark, bright, 0.5 * (dark + bright)
 
 
-def _refine(
-    image: NDArray[np.uint8], hole: _Hole, factor: int, ox: int, oy: int, index: int, min_contrast: float
-) -> _Circle:
-    """Fit an ellipse to one circle's edge at full resolution."""
-    H, W = image.shape[:2]
+def _refine(image: NDArray[np.uint8], hole: _Hole, factor: int, ox: int, oy: int, min_contrast: float) -> _Circle:
+    """Fit an ellipse to the edge of the circle found as ``hole`` at 1/``factor`` scale, at full resolution."""
     r_est = 0.5 * factor * max(hole.w, hole.h)
     pad = math.ceil(2 + factor + 0.25 * r_est)
-    X0 = ox + factor * hole.x - pad
-    Y0 = oy + factor * hole.y - pad
-    X1 = ox + factor * (hole.x + hole.w) + pad
-    Y1 = oy + factor * (hole.y + hole.h) + pad
+    window = (
+        ox + factor * hole.x - pad,
+        oy + factor * hole.y - pad,
+        ox + factor * (hole.x + hole.w) + pad,
+        oy + factor * (hole.y + hole.h) + pad,
+    )
+    seed = (
+        ox + factor * hole.centroid[0] + (factor - 1) / 2.0,
+        oy + factor * hole.centroid[1] + (factor - 1) / 2.0,
+    )
+    return _fit(image, window, seed, hole.colour, min_contrast)
+
+
+def _fit(
+    image: NDArray[np.uint8],
+    window: tuple[int, int, int, int],
+    seed: tuple[float, float],
+    colour: str,
+    min_contrast: float,
+    *,
+    check_colours: bool = False,
+) -> _Circle:
+    """Trace the edge of the ``colour`` circle around ``seed`` in ``window`` (x0, y0, x1, y1) and fit an ellipse."""
+    H, W = image.shape[:2]
+    X0, Y0, X1, Y1 = window
     cut = X0 < 0 or Y0 < 0 or X1 > W or Y1 > H
     X0, Y0, X1, Y1 = max(X0, 0), max(Y0, 0), min(X1, W), min(Y1, H)
+
+    def name() -> str:
+        return f"the {colour} circle near (u, v) = ({seed[0]:.0f}, {seed[1]:.0f}) px"
+
+    if X1 - X0 < 8 or Y1 - Y0 < 8:
+        raise MarkerNotFound(f"{name()} lies outside the image")
+    # the traced channel: G (high on the plate, low on both circle colours) for a blue circle, and
+    # (G - R) / 2 + 128 for the red one, which has about twice the contrast of G alone there
     win = np.ascontiguousarray(image[Y0:Y1, X0:X1, 1])
+    if colour == "red":
+        red = np.ascontiguousarray(image[Y0:Y1, X0:X1, 2])
+        win = np.asarray(cv2.addWeighted(win, 0.5, red, -0.5, 128.0), dtype=np.uint8)
     dark, bright, level = _otsu_mid_level(win)
-    u, v = ox + factor * hole.centroid[0], oy + factor * hole.centroid[1]
-    name = f"circle {index} ({hole.colour}, near u={u:.0f}, v={v:.0f})"
+
     if bright - dark < min_contrast:
-        raise MarkerNotFound(f"{name}: too little contrast with the plate ({bright - dark:.0f} grey levels)")
+        raise MarkerNotFound(f"{name()}: too little contrast with the plate ({bright - dark:.0f} grey levels)")
     _, binary = cv2.threshold(win, level, 255, cv2.THRESH_BINARY_INV)  # 255 where win <= level
     contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    seed = (
-        factor * hole.centroid[0] + (factor - 1) / 2.0 + ox - X0,
-        factor * hole.centroid[1] + (factor - 1) / 2.0 + oy - Y0,
-    )
-    inside = [c for c in contours if cv2.pointPolygonTest(c, seed, False) >= 0]
+    local = (seed[0] - X0, seed[1] - Y0)
+    inside = [c for c in contours if cv2.pointPolygonTest(c, local, False) >= 0]
     if not inside:
-        raise MarkerNotFound(f"{name}: no closed edge around the circle at full resolution")
-    contour = max(inside, key=cv2.contourArea)
+        raise MarkerNotFound(f"{name()}: no closed edge around the circle at full resolution")
+    contour = inside[0] if len(inside) == 1 else max(inside, key=cv2.contourArea)
     bx, by, bw, bh = cv2.boundingRect(contour)
     if bx == 0 or by == 0 or bx + bw == win.shape[1] or by + bh == win.shape[0]:
         why = "is cut by the image border" if cut else "merges with its surroundings"
-        raise MarkerNotFound(f"{name} {why}")
+        raise MarkerNotFound(f"{name()} {why}")
     if len(contour) < 12:
-        raise MarkerNotFound(f"{name}: too small to fit ({len(contour)} edge pixels)")
-    (cx, cy), (d1, d2), ang = cv2.fitEllipse(contour)
+        raise MarkerNotFound(f"{name()}: too small to fit ({len(contour)} edge pixels)")
+    # The ellipse with the same area moments as the traced contour's polygon (exact for an ellipse).
+    m = cv2.moments(contour)
+    area = m["m00"]
+    if area <= 0.0:
+        raise MarkerNotFound(f"{name()}: degenerate edge")
+    cx, cy = m["m10"] / area, m["m01"] / area
+    c20, c11, c02 = m["mu20"] / area, m["mu11"] / area, m["mu02"] / area
+    root = math.hypot(0.5 * (c20 - c02), c11)
+    mean = 0.5 * (c20 + c02)
+    a1, a2 = 2.0 * math.sqrt(mean + root), 2.0 * math.sqrt(max(mean - root, 0.0))
+    th = 0.5 * math.atan2(2.0 * c11, c20 - c02)
+    fill = area / (math.pi * a1 * a2) if a2 > 0.0 else 0.0
     pts = contour.reshape(-1, 2).astype(np.float64)
-    # fitEllipse: the first diameter lies along `ang` (degrees, from +u towards +v)
-    th = math.radians(ang)
     c, s = math.cos(th), math.sin(th)
-    a1, a2 = 0.5 * d1, 0.5 * d2
     dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
-    p = dx * c + dy * s
-    q = -dx * s + dy * c
-    rho = np.sqrt((p / a1) ** 2 + (q / a2) ** 2)
-    dist = (rho - 1.0) * np.hypot(p, q) / np.maximum(rho, 1e-12)
+    p = (dx * c + dy * s) / max(a1, 1e-12)
+    q = (dy * c - dx * s) / max(a2, 1e-12)
+    rho = np.sqrt(p * p + q * q)
+    dist = (1.0 - 1.0 / np.maximum(rho, 1e-12)) * np.sqrt(dx * dx + dy * dy)
     rms = float(np.sqrt(np.mean(dist * dist)))
-    fill = float(cv2.contourArea(contour) / (math.pi * a1 * a2))
-    if a1 >= a2:
-        axes, major = (a1, a2), th
-    else:
-        axes, major = (a2, a1), th + 0.5 * math.pi
-    major = (major + 0.5 * math.pi) % math.pi - 0.5 * math.pi
+    major = (th + 0.5 * math.pi) % math.pi - 0.5 * math.pi
     radius = math.sqrt(a1 * a2)
     if rms > max(_MAX_FIT_RMS[0], _MAX_FIT_RMS[1] * radius) or not _FILL_RANGE[0] <= fill <= _FILL_RANGE[1]:
         raise MarkerNotFound(
-            f"{name} is not an ellipse (edge RMS {rms:.2f} px, area ratio {fill:.3f}); partly covered or merged?"
+            f"{name()} is not an ellipse (edge RMS {rms:.2f} px, area ratio {fill:.3f}); partly covered or merged?"
         )
-    return _Circle(np.array((cx + X0, cy + Y0)), axes, major, rms, fill, hole)
+    if check_colours:
+        # without the coarse search's plate check: the circle must have its colour, the rest be plate green
+        u, v = round(cx), round(cy)
+        inner = max(1, min(int(0.3 * a2), 4))
+        core = _colour_name(
+            cv2.mean(image[Y0 + v - inner : Y0 + v + inner + 1, X0 + u - inner : X0 + u + inner + 1])[:3]
+        )
+        plate = _colour_name(cv2.mean(image[Y0:Y1, X0:X1], mask=cv2.bitwise_not(binary))[:3])
+        if core != colour or plate != "green":
+            raise MarkerNotFound(f"{name()}: the traced blob is {core} on {plate}, not {colour} on green")
+    # the traced pixel centres lie about 0.45 px inside the 50 % edge (measured on rendered discs)
+    axes = (a1 + _EDGE_INSET, a2 + _EDGE_INSET)
+    return _Circle((cx + X0, cy + Y0), axes, major, rms, fill, colour)
 
 
-def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
-    return float(a[0] * b[1] - a[1] * b[0])
+def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+    """z of (a - o) × (b - o); > 0 when o → a → b turns clockwise in the image (v down)."""
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
 def _order(circles: list[_Circle]) -> list[_Circle]:
     """Red first, then clockwise in the image (v down); raise if the layout is not the marker's."""
-    red = next(c for c in circles if c.hole.colour == "red")
-    blues = [c for c in circles if c.hole.colour == "blue"]
-    radii = np.array([math.sqrt(c.axes[0] * c.axes[1]) for c in circles])
-    if radii.max() > _MAX_RADIUS_RATIO * radii.min():
-        raise MarkerNotFound(f"circle radii differ too much ({radii.min():.1f} to {radii.max():.1f} px)")
+    red = next(c for c in circles if c.colour == "red")
+    blues = [c for c in circles if c.colour == "blue"]
+    radii = [math.sqrt(c.axes[0] * c.axes[1]) for c in circles]
+    if max(radii) > _MAX_RADIUS_RATIO * min(radii):
+        raise MarkerNotFound(f"circle radii differ too much ({min(radii):.1f} to {max(radii):.1f} px)")
     p0 = red.centre
     diagonal = []
     for j in range(3):
-        d = blues[j].centre - p0
-        length = float(np.hypot(*d))
-        others = [blues[k] for k in range(3) if k != j]
-        sides = [_cross(d, o.centre - p0) / max(length, 1e-9) for o in others]
+        length = math.dist(p0, blues[j].centre)
+        sides = [_cross(p0, blues[j].centre, blues[k].centre) / max(length, 1e-9) for k in range(3) if k != j]
         if sides[0] * sides[1] < 0 and min(abs(sides[0]), abs(sides[1])) >= _MIN_SEPARATION * length:
             diagonal.append(j)
     if len(diagonal) != 1:
@@ -371,17 +444,14 @@ def _order(circles: list[_Circle]) -> list[_Circle]:
     j = diagonal[0]
     p2 = blues[j]
     a, b = (blues[k] for k in range(3) if k != j)
-    d = p2.centre - p0
-    p1, p3 = (a, b) if _cross(d, a.centre - p0) < 0 else (b, a)
+    # clockwise from red: red → p1 → p2 turns clockwise
+    p1, p3 = (a, b) if _cross(p0, a.centre, p2.centre) > 0 else (b, a)
     # the other diagonal must separate the red circle from its partner, too (convex quadrilateral)
-    e = p3.centre - p1.centre
-    s0, s2 = _cross(e, p0 - p1.centre), _cross(e, p2.centre - p1.centre)
-    if s0 * s2 >= 0:
+    if _cross(p1.centre, p3.centre, p0) * _cross(p1.centre, p3.centre, p2.centre) >= 0:
         raise MarkerNotFound("the four circles do not form a convex quadrilateral")
     ordered = [red, p1, p2, p3]
-    pts = np.array([c.centre for c in ordered])
-    side = float(np.mean(np.hypot(*(np.roll(pts, -1, axis=0) - pts).T)))
-    ratio = side / float(radii.mean())
+    side = sum(math.dist(ordered[k].centre, ordered[(k + 1) % 4].centre) for k in range(4)) / 4.0
+    ratio = side / (sum(radii) / 4.0)
     if not _SIDE_RADIUS_RANGE[0] <= ratio <= _SIDE_RADIUS_RANGE[1]:
         lo, hi = _SIDE_RADIUS_RANGE
         raise MarkerNotFound(f"circle spacing {side:.1f} px is {ratio:.2f} radii, expected {lo}-{hi}")
@@ -394,7 +464,7 @@ def detect_marker1(
     roi: Sequence[float] | None = None,
     downsample: int = 4,
     min_radius: float = 10.0,
-    min_contrast: float = 20.0,
+    min_contrast: float = 10.0,
 ) -> Detection:
     """Find the four circle centres of Marker1 with sub-pixel accuracy.
 
@@ -412,7 +482,8 @@ def detect_marker1(
     min_radius
         Smallest circle radius looked for [px, full resolution].
     min_contrast
-        Smallest difference of the green channel between plate and circle
+        Smallest difference between plate and circle in the channel the edge
+        is traced in (G for a blue circle, (G − R)/2 + 128 for the red one)
         [grey levels].
 
     Returns
@@ -444,8 +515,12 @@ def detect_marker1(
     if n_green < 4 * min_area:
         raise MarkerNotFound(f"no green plate: {n_green} green pixels at 1/{f} scale")
     chosen = _select(holes)
-    circles = [_refine(img, hole, f, x, y, k, min_contrast) for k, hole in enumerate(chosen)]
+    circles = [_refine(img, hole, f, x, y, min_contrast) for hole in chosen]
     ordered = _order(circles)
+    return _detection(ordered, t0, (x, y, w, h))
+
+
+def _detection(ordered: list[_Circle], t0: float, roi: tuple[int, int, int, int]) -> Detection:
     det = Detection(
         centres=np.array([c.centre for c in ordered]),
         axes=np.array([c.axes for c in ordered]),
@@ -453,15 +528,88 @@ def detect_marker1(
         fit_rms=np.array([c.rms for c in ordered]),
         fill_ratio=np.array([c.fill for c in ordered]),
         elapsed=time.perf_counter() - t0,
-        roi=(x, y, w, h),
+        roi=roi,
     )
     for arr in (det.centres, det.axes, det.angles, det.fit_rms, det.fill_ratio):
         arr.setflags(write=False)
     return det
 
 
+def refit_marker1(
+    image: NDArray[np.uint8],
+    centres: ArrayLike,
+    axes: ArrayLike,
+    *,
+    motion: float = 0.35,
+    min_contrast: float = 10.0,
+) -> Detection:
+    """Find the four circles again near where they are expected, skipping the coarse search.
+
+    Each circle's edge is traced in a window around its expected centre, which
+    must lie inside the circle in ``image``; the traced blob must have the
+    circle's colour and be surrounded by plate green, and the four must pass
+    the same layout checks as in `detect_marker1`.  About half the cost
+    of a full-frame detection.
+
+    Parameters
+    ----------
+    image
+        ``(H, W, 3)`` uint8 BGR image.
+    centres
+        ``(4, 2)`` expected centres [px], detector order (red first).
+    axes
+        ``(4, 2)`` expected semi-axes [px] (major, minor), e.g. from the last
+        `Detection`.
+    motion
+        How far a circle may have moved from ``centres``, as a fraction of its
+        major semi-axis (the search window grows with it).
+    min_contrast
+        As in `detect_marker1`.
+
+    Returns
+    -------
+    Detection
+        ``roi`` is the box around the four search windows.
+
+    Raises
+    ------
+    MarkerNotFound
+        If a circle is not where it was expected (then search with
+        `detect_marker1`).
+    """
+    t0 = time.perf_counter()
+    img = _check_image(image)
+    uv = np.asarray(centres, dtype=np.float64)
+    ab = np.asarray(axes, dtype=np.float64)
+    if uv.shape != (4, 2) or ab.shape != (4, 2) or not (np.isfinite(uv).all() and np.isfinite(ab).all()):
+        raise ShapeError(f"centres, axes: expected finite (4, 2) arrays [px], got {uv.shape} and {ab.shape}")
+    circles = []
+    boxes = []
+    for k in range(4):
+        major = float(ab[k].max())
+        half = major * (1.25 + motion) + 4.0
+        cu, cv = float(uv[k, 0]), float(uv[k, 1])
+        window = (math.floor(cu - half), math.floor(cv - half), math.ceil(cu + half) + 1, math.ceil(cv + half) + 1)
+        boxes.append(window)
+        colour = "red" if k == 0 else "blue"
+        circles.append(_fit(img, window, (cu, cv), colour, min_contrast, check_colours=True))
+    ordered = _order(circles)
+    if any(o is not c for o, c in zip(ordered, circles, strict=True)):
+        raise MarkerNotFound("the circles found near the expected centres are not in the expected order")
+    H, W = img.shape[:2]
+    x0, y0 = max(min(b[0] for b in boxes), 0), max(min(b[1] for b in boxes), 0)
+    x1, y1 = min(max(b[2] for b in boxes), W), min(max(b[3] for b in boxes), H)
+    return _detection(ordered, t0, (x0, y0, x1 - x0, y1 - y0))
+
+
 class MarkerTracker:
-    """Detect Marker1 frame after frame, searching near the last detection first.
+    """Detect Marker1 frame after frame, looking where it was first.
+
+    Each frame tries, in turn: (1) `refit_marker1` around the centres
+    predicted from the last two detections (constant image velocity), (2)
+    `detect_marker1` in a search region around the last detection, (3)
+    `detect_marker1` on the full frame.  Every path runs the same
+    checks, so a frame is either found correctly or refused.
 
     Parameters
     ----------
@@ -469,38 +617,57 @@ class MarkerTracker:
         Search-region margin around the last four ellipses, as a fraction of
         the mean distance between neighbouring centres (the plate's green
         border is about 0.34 of it, plus the motion between frames).
+    refit
+        Whether to try step (1).
     downsample, min_radius, min_contrast
-        Passed to :func:`detect_marker1`.  In the search region the shrink
+        Passed to `detect_marker1`.  In the search region the shrink
         factor is lowered automatically when the circles get small.
 
     Attributes
     ----------
     last
         The last successful detection, or None.
-    roi_hits, full_searches
-        How many frames were found in the search region, and how many needed
-        a full-frame search.
+    refits, roi_hits, full_searches
+        How many frames were found by each step.
     """
 
     def __init__(
-        self, *, margin: float = 0.75, downsample: int = 4, min_radius: float = 10.0, min_contrast: float = 20.0
+        self,
+        *,
+        margin: float = 0.75,
+        refit: bool = True,
+        downsample: int = 4,
+        min_radius: float = 10.0,
+        min_contrast: float = 10.0,
     ) -> None:
         if not (math.isfinite(margin) and margin > 0.0):
             raise ShapeError(f"margin: expected a positive fraction, got {margin!r}")
         self.margin = float(margin)
+        self.refit = bool(refit)
         self.downsample = downsample
         self.min_radius = min_radius
         self.min_contrast = min_contrast
         self.last: Detection | None = None
+        self._previous: Detection | None = None
+        self.refits = 0
         self.roi_hits = 0
         self.full_searches = 0
 
     def reset(self) -> None:
-        """Forget the last detection: the next frame is searched in full."""
+        """Forget the last detections: the next frame is searched in full."""
         self.last = None
+        self._previous = None
+
+    def predicted_centres(self) -> FloatArray | None:
+        """``(4, 2)`` centres [px] expected in the next frame, or None without a previous detection."""
+        if self.last is None:
+            return None
+        if self._previous is None:
+            return self.last.centres.copy()
+        return 2.0 * self.last.centres - self._previous.centres
 
     def search_region(self) -> tuple[int, int, int, int] | None:
-        """``(x, y, width, height)`` [px] to search first, or None without a previous detection."""
+        """``(x, y, width, height)`` [px] to search in step (2), or None without a previous detection."""
         if self.last is None:
             return None
         u0, v0, u1, v1 = self.last.bounding_box()
@@ -509,6 +676,10 @@ class MarkerTracker:
         pad = self.margin * side + 4.0
         x0, y0 = math.floor(u0 - pad), math.floor(v0 - pad)
         return x0, y0, math.ceil(u1 + pad) - x0, math.ceil(v1 + pad) - y0
+
+    def _found(self, det: Detection) -> Detection:
+        self._previous, self.last = self.last, det
+        return det
 
     def update(self, image: NDArray[np.uint8]) -> Detection:
         """Detect the marker in the next frame.
@@ -526,12 +697,21 @@ class MarkerTracker:
         Raises
         ------
         MarkerNotFound
-            If neither the search region nor the full frame holds the marker
-            (the tracker then forgets it).
+            If the marker is not in the frame (the tracker then forgets it).
         """
-        roi = self.search_region()
-        if roi is not None and self.last is not None:
-            small = float(self.last.axes[:, 1].min())
+        last = self.last
+        if last is not None:
+            predicted = self.predicted_centres()
+            if self.refit and predicted is not None:
+                try:
+                    det = refit_marker1(image, predicted, last.axes, min_contrast=self.min_contrast)
+                except MarkerNotFound as exc:
+                    log.debug("marker not near its predicted centres (%s)", exc)
+                else:
+                    self.refits += 1
+                    return self._found(det)
+            roi = self.search_region()
+            small = float(last.axes[:, 1].min())
             f = self.downsample
             while f > 1 and small / f < 4.0:
                 f //= 2
@@ -542,16 +722,16 @@ class MarkerTracker:
             except MarkerNotFound as exc:
                 log.debug("marker not in the search region %s (%s); searching the full frame", roi, exc)
             else:
-                self.last = det
                 self.roi_hits += 1
-                return det
+                return self._found(det)
         self.full_searches += 1
+        self._previous = None
         try:
             det = detect_marker1(
                 image, downsample=self.downsample, min_radius=self.min_radius, min_contrast=self.min_contrast
             )
         except MarkerNotFound:
-            self.last = None
+            self.reset()
             raise
         self.last = det
         return det

@@ -60,8 +60,11 @@ def marker1_texture() -> NDArray[np.uint8]:
     ``(250, 250, 3)`` uint8 array, BGR, read-only.  Row 0 is the printed top.
     """
     data = (resources.files("qpservo") / "data/markers/Marker1.ppm").read_bytes()
-    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
-    if img is None or img.shape != (_TEXTURE_SIZE, _TEXTURE_SIZE, 3):
+    decoded = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    if decoded is None:
+        raise RuntimeError("qpservo/data/markers/Marker1.ppm: cannot be decoded")
+    img = np.asarray(decoded, dtype=np.uint8)
+    if img.shape != (_TEXTURE_SIZE, _TEXTURE_SIZE, 3):
         raise RuntimeError(f"qpservo/data/markers/Marker1.ppm: expected a {_TEXTURE_SIZE}×{_TEXTURE_SIZE} colour image")
     img.setflags(write=False)
     return img
@@ -178,7 +181,7 @@ def marker1_circle_centres() -> FloatArray:
     -------
     ``(4, 3)`` array [m]: red (printed top-left), printed top-right,
     bottom-right, bottom-left; ``z = 0.0051`` (the textured face).  Measured
-    from the texture file by :func:`marker1_geometry`; about
+    from the texture file by `marker1_geometry`; about
     ``(±0.0529, ∓0.0529, 0.0051)`` around a centre 1.6 mm off the plate centre.
     """
     return marker1_geometry().centres.copy()

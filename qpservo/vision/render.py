@@ -4,22 +4,31 @@ The texture is mapped onto the plate's plane by the homography of the pinhole
 model, ``H = K · [r1 r2 t'] · A``, where ``[r1 r2 t']`` are the first two
 columns of the camera-from-marker rotation and the position of the textured
 face's centre, and ``A`` maps texture pixels to plate coordinates (see
-:mod:`qpservo.vision.marker`).  OpenCV's ``warpPerspective`` samples the
+`qpservo.vision.marker`).  OpenCV's ``warpPerspective`` samples the
 texture at ``H⁻¹ · (u, v, 1)`` for every image pixel ``(u, v)``; both use pixel
-centres at whole numbers, the same convention as :class:`qpservo.camera.Camera`,
+centres at whole numbers, the same convention as `qpservo.camera.Camera`,
 so the rendering is consistent with ``Camera.project`` to the pixel.
 
 Perspective bias
 ----------------
 The image of a circle is an ellipse whose centre is *not* the projection of the
 circle's centre: the near half of the circle looks larger than the far half.
-A detector that finds ellipse centres (as :func:`qpservo.vision.detect_marker1`
-does) therefore differs from ``Camera.project(centre)`` by this bias, which
-:func:`perspective_bias` computes exactly from the projected conic.  It is
-zero for a plate parallel to the image plane and grows with tilt and with
-closeness: for the 35.6 mm circles it is below 0.02 px at the Home pose
-(0.5 m, facing the camera), about 0.1-0.3 px at 0.5 m with a 30-40° tilt and up
-to about 0.8 px at 0.3 m with a 40° tilt.
+A detector that finds ellipse centres (as `qpservo.vision.detect_marker1`
+does, and as the 2016 centroid detectors did) therefore differs from
+``Camera.project(centre)`` by this bias, which `perspective_bias` computes
+exactly from the projected conic.  It is zero for a plate parallel to the
+image plane and grows with the tilt and as the plate comes closer (largest of the
+four circles; plate centred in the view and tilted about the camera x axis):
+
+| distance | tilt 10° | tilt 20° | tilt 40° |
+|----------|----------|----------|----------|
+| 0.3 m    | 2.3 px   | 4.7 px   | 8.5 px   |
+| 0.5 m    | 0.77 px  | 1.5 px   | 2.6 px   |
+| 1.0 m    | 0.19 px  | 0.36 px  | 0.57 px  |
+
+At the Home pose (0.5 m, facing the camera) it is 0.003 px.  Over random poses
+at 0.3-1.0 m with tilts up to 40° its median is about 0.55 px.
+`qpservo.vision.estimate_marker_pose` removes it from a detection.
 """
 
 from __future__ import annotations
@@ -233,7 +242,7 @@ def _fill_background(camera: Camera, background: Background, out: NDArray[np.uin
 
 @functools.lru_cache(maxsize=4)
 def _plain_background(h: int, w: int, colour: tuple[int, ...]) -> NDArray[np.uint8]:
-    out = cv2.merge([np.full((h, w), c, dtype=np.uint8) for c in colour])
+    out = np.asarray(cv2.merge([np.full((h, w), c, dtype=np.uint8) for c in colour]), dtype=np.uint8)
     out.setflags(write=False)
     return out
 
@@ -287,9 +296,12 @@ def render_view(
     A texture point at ``X`` (Marker frame) is drawn at ``camera.project`` of
     ``X`` to within OpenCV's 1/32 px interpolation grid.  The centre of a
     rendered circle's ellipse is offset from the projection of the circle's
-    3-D centre by the perspective bias (see :func:`perspective_bias`).
-    Takes about 0.5-1.5 ms at 1024×768 without blur or noise (blur adds about
-    2 ms, noise about 10 ms).
+    3-D centre by the perspective bias (see `perspective_bias`).
+    Takes about 0.5 ms (plate at 1 m) to 2.7 ms (at 0.3 m) at 1024×768; blur adds
+    1.5-3.5 ms and noise about 1.5 ms.  The noise is drawn from a fixed bank of standard
+    normal samples at a random offset per frame (drawing 2.4 M fresh normals
+    costs about 35 ms here): every pixel of a frame has independent noise, but
+    two frames' noise fields are shifted copies of one another.
     """
     Tcm = camera_from_marker(camera_pose, marker_pose)
     sigma = as_finite_float(blur_sigma, "blur_sigma", units="px")
@@ -334,10 +346,10 @@ def _draw_plate(camera: Camera, Tcm: FloatArray, out: NDArray[np.uint8]) -> None
             return
     uv = camera.project(corners)[0]
     h, w = out.shape[:2]
-    x0 = max((math.floor(uv[:, 0].min())) - 1, 0)
-    y0 = max((math.floor(uv[:, 1].min())) - 1, 0)
-    x1 = min((math.ceil(uv[:, 0].max())) + 2, w)
-    y1 = min((math.ceil(uv[:, 1].max())) + 2, h)
+    x0 = max(math.floor(uv[:, 0].min()) - 1, 0)
+    y0 = max(math.floor(uv[:, 1].min()) - 1, 0)
+    x1 = min(math.ceil(uv[:, 0].max()) + 2, w)
+    y1 = min(math.ceil(uv[:, 1].max()) + 2, h)
     if x1 <= x0 or y1 <= y0:
         return
     # image (crop) pixel -> texture pixel.  BORDER_TRANSPARENT keeps the background where the texture is
