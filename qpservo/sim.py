@@ -10,6 +10,7 @@ motion estimate (feed-forward) plug in through small protocols.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass
 from os import PathLike
 from typing import Literal, Protocol
@@ -46,13 +47,22 @@ class Measurement:
     elapsed
         Time spent measuring [s] (detection time); part of tau when tau is measured.
     reason
-        Why the points were not found (empty when found).
+        Why the points were not found, or why ``pixels`` are a prediction (empty when measured).
+    predicted
+        ``pixels`` are a prediction standing in for a missed measurement: the loop acts on them
+        and the trace counts the step as lost.
+    truth
+        ``(N, 2)`` where the points really are [px], if the source knows it (a simulation does):
+        the trace records the tracking error from these, so a detector's own error does not hide
+        or inflate it. None: the error is taken from ``pixels``.
     """
 
     pixels: FloatArray | None
     depths: FloatArray | None
     elapsed: float = 0.0
     reason: str = ""
+    predicted: bool = False
+    truth: FloatArray | None = None
 
 
 class MeasurementSource(Protocol):
@@ -153,8 +163,8 @@ def simulate(
     tau
         Compute time: seconds (modelled, deterministic) or ``"measured"`` (each step's own
         wall-clock time of measurement, task and solve, as in 2016). With ``"measured"`` the bounds
-        use the time spent so far in the step plus the previous solve time; the velocity check uses
-        the step's actual time.
+        use the time spent so far in the step plus the slowest of the last 20 solve times (1 ms
+        before the first); the velocity check uses the step's actual time.
     gain
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
@@ -225,7 +235,7 @@ def simulate(
     status = np.empty(K, dtype=object)
     active = np.zeros(K, dtype=np.int64)
     lost = np.zeros(K, dtype=bool)
-    last_solve = 0.0
+    recent_solves: deque[float] = deque(maxlen=20)
     for k in range(K):
         t0 = time.perf_counter()
         R, t, J = robot.camera_kinematics(q)
@@ -239,13 +249,19 @@ def simulate(
             continue
         uv = m.pixels
         pixels_log[k] = uv
-        diff = target - uv
-        errors[k] = np.hypot(diff[:, 0], diff[:, 1])
+        if m.predicted:
+            lost[k] = True
+        else:
+            seen = uv if m.truth is None else m.truth
+            diff = target - seen
+            errors[k] = np.hypot(diff[:, 0], diff[:, 1])
         if fixed_depth is None and m.depths is None:
             raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
         ff = None if feedforward is None else feedforward.predict(k, uv)
         if measured_tau:
-            tau_est = time.perf_counter() - t0 + m.elapsed + last_solve
+            # The bounds must be set before the solve: budget the slowest of the recent solves
+            # (1 ms before the first) so the step's actual time rarely exceeds the estimate.
+            tau_est = time.perf_counter() - t0 + m.elapsed + max(recent_solves, default=1e-3)
             if tau_est >= d:
                 status[k] = "overrun"
                 tau_log[k] = tau_est
@@ -258,8 +274,8 @@ def simulate(
         q_log[k] = q
         dq_log[k] = step.dq
         solve_log[k] = step.solve_time
-        last_solve = step.solve_time
-        status[k] = step.status.value
+        recent_solves.append(step.solve_time)
+        status[k] = "predicted" if m.predicted else step.status.value
         active[k] = step.active_bounds
         tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
 
