@@ -163,8 +163,9 @@ def simulate(
     tau
         Compute time: seconds (modelled, deterministic) or ``"measured"`` (each step's own
         wall-clock time of measurement, task and solve, as in 2016). With ``"measured"`` the bounds
-        use the time spent so far in the step plus the slowest of the last 20 solve times (1 ms
-        before the first); the velocity check uses the step's actual time.
+        use the time spent so far in the step plus 1.5 × the slowest of the last 20 step remainders
+        (solve and bookkeeping; 1 ms before the first); the velocity check uses the step's actual
+        time. A measurement source's own wall time is replaced by the ``elapsed`` it reports.
     gain
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
@@ -235,12 +236,16 @@ def simulate(
     status = np.empty(K, dtype=object)
     active = np.zeros(K, dtype=np.int64)
     lost = np.zeros(K, dtype=bool)
-    recent_solves: deque[float] = deque(maxlen=20)
+    recent_tails: deque[float] = deque(maxlen=20)
     for k in range(K):
         t0 = time.perf_counter()
         R, t, J = robot.camera_kinematics(q)
         T[:3, :3], T[:3, 3] = R, t
+        tm = time.perf_counter()
         m = source.measure(T, poses[k], pts)
+        # The source's own wall time (a simulated camera renders here) is replaced by the time it
+        # reports for the measurement itself (detection), so tau counts what a real loop would.
+        t0 += time.perf_counter() - tm
         q_log[k] = q
         if m.pixels is None:
             lost[k] = True
@@ -259,9 +264,11 @@ def simulate(
             raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
         ff = None if feedforward is None else feedforward.predict(k, uv)
         if measured_tau:
-            # The bounds must be set before the solve: budget the slowest of the recent solves
-            # (1 ms before the first) so the step's actual time rarely exceeds the estimate.
-            tau_est = time.perf_counter() - t0 + m.elapsed + max(recent_solves, default=1e-3)
+            # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of
+            # a step (solve and bookkeeping; 1 ms before the first) so the step's actual time does
+            # not exceed the estimate.
+            so_far = time.perf_counter() - t0 + m.elapsed
+            tau_est = so_far + 1.5 * max(recent_tails, default=1e-3)
             if tau_est >= d:
                 status[k] = "overrun"
                 tau_log[k] = tau_est
@@ -274,10 +281,13 @@ def simulate(
         q_log[k] = q
         dq_log[k] = step.dq
         solve_log[k] = step.solve_time
-        recent_solves.append(step.solve_time)
         status[k] = "predicted" if m.predicted else step.status.value
         active[k] = step.active_bounds
-        tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
+        if measured_tau:
+            tau_log[k] = time.perf_counter() - t0 + m.elapsed
+            recent_tails.append(tau_log[k] - so_far)
+        else:
+            tau_log[k] = tau_model
 
     tool = np.empty((K, 6))
     for k in range(K):
