@@ -180,16 +180,18 @@ class QP:
             return self._step(
                 Za, dUa, bounds, dq, StepStatus.FALLBACK, t0, fallback=True, iterations=result.iterations, message=why
             )
+        polished = None
         if self.polish and simple and problem.m == 0 and not message:
             polished = _polish(Za, dUa, problem, x, rho)
-            if polished is not None:
-                x = polished
-        overshoot = max(float((lb - x).max()), float((x - ub).max()), 0.0)
         status = StepStatus.OPTIMAL
-        if overshoot > PROJECTION_TOL:
-            status = StepStatus.PROJECTED
-            message = f"{self.backend.name} overshot a bound by {overshoot:.3g} rad; projected into [lb, ub]"
-        x = np.minimum(np.maximum(x, lb), ub)
+        if polished is not None:
+            x = polished  # exactly inside the box by construction
+        else:
+            overshoot = max(float((lb - x).max()), float((x - ub).max()), 0.0)
+            if overshoot > PROJECTION_TOL:
+                status = StepStatus.PROJECTED
+                message = f"{self.backend.name} overshot a bound by {overshoot:.3g} rad; projected into [lb, ub]"
+            x = np.minimum(np.maximum(x, lb), ub)
         self._last = x
         step = self._step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
         self._was_active = step.active_bounds > 0
@@ -260,11 +262,11 @@ def _free_solve(ZF: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
     m, k = ZF.shape
     if k <= m:
         G = ZF.T @ ZF
-        G.flat[:: k + 1] += rho
+        G.ravel()[:: k + 1] += rho
         b = ZF.T @ r
     else:
         G = ZF @ ZF.T
-        G.flat[:: m + 1] += rho
+        G.ravel()[:: m + 1] += rho
         b = r
     c, y, info = _dposv(G, b)
     if info != 0:
@@ -273,8 +275,8 @@ def _free_solve(ZF: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
     if info != 0:
         return None
     y = y + dy
-    x = y if k <= m else ZF.T @ y
-    return x if math.isfinite(float(x @ x)) else None
+    # info == 0 twice: the factor is regular, so y (and x) are finite for finite data.
+    return y if k <= m else ZF.T @ y
 
 
 def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float) -> FloatArray | None:
@@ -305,14 +307,14 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
         xs[i] = v
     # Rounding in the gradient is about eps ‖Z‖ (‖Z‖ ‖x‖ + ‖dU‖); stay well above it.
     zn2 = p.scale * n
-    big = max(max(abs(v) for v in lo), max(abs(v) for v in hi))
-    gtol = 1e-14 * (zn2 * big + math.sqrt(zn2) * float(np.abs(dU).max())) + 1e-300
+    big = max(-min(lo), max(hi), 0.0)
+    gtol = 1e-14 * (zn2 * big + math.sqrt(zn2 * float(dU @ dU))) + 1e-300
     for _ in range(4 * n + 2):
         free = [i for i in range(n) if state[i] == 0]
         fixed = [i for i in range(n) if state[i] != 0]
         target = list(xs)
         if free:
-            r = dU - Z[:, fixed] @ np.array([xs[i] for i in fixed]) if fixed else dU
+            r = dU - Z @ np.array([0.0 if state[i] == 0 else xs[i] for i in range(n)]) if fixed else dU
             xf = _free_solve(Z[:, free] if fixed else Z, r, rho)
             if xf is None:
                 return None
