@@ -23,7 +23,7 @@ def _start_pixels() -> np.ndarray:
 def test_step_matches_the_building_blocks() -> None:
     robot, camera = pa10(), pa10_camera()
     pixels = _start_pixels()
-    target = pixels + [[5.0, -3.0], [4.0, -2.0], [6.0, -1.0]]
+    target = pixels + np.array([[5.0, -3.0], [4.0, -2.0], [6.0, -1.0]])
     servo = ImageServo(robot, camera, PseudoInverse("none"), target=target, depth=0.5)
     out = servo.step(robot.home, pixels, dt=0.05)
     L = camera.interaction_matrix(pixels, 0.5)

@@ -52,7 +52,7 @@ def test_builtin_sequences(name: str, count: int) -> None:
 
 
 def test_first_slow_line_and_subsampling() -> None:
-    slow, medium, fast = (load_sequence(n) for n in SEQUENCE_NAMES)
+    slow, _medium, fast = (load_sequence(n) for n in SEQUENCE_NAMES)
     np.testing.assert_allclose(slow[0][:3, 3], [0.0, -0.819, 1.649])
     np.testing.assert_allclose(slow[0][:3, :3], _rx(-1.571), atol=1e-12)
     # Fast is every 10th Slow line from line 10 (README of the data).
