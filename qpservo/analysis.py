@@ -73,7 +73,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._validation import FloatArray, as_finite_float, as_float_array
-from .errors import ShapeError, TimingError
+from .errors import RangeError, ShapeError, TimingError
 
 if TYPE_CHECKING:
     import control
@@ -105,7 +105,7 @@ _SCAN_POINTS = 1001
 def _check_gain(gain: float) -> float:
     lam = as_finite_float(gain, "gain")
     if lam <= 0.0:
-        raise ShapeError(f"gain: expected a loop gain λ > 0 (dimensionless), got {lam}")
+        raise RangeError(f"gain: expected a loop gain λ > 0 (dimensionless), got {lam}")
     return lam
 
 
@@ -262,7 +262,7 @@ def loop_system(
         num = np.zeros_like(den)
         num[0] = 1.0
         return control.tf(num, den, dt=period, inputs="w", outputs="e")
-    raise ShapeError(f"form: expected 'ss' or 'tf', got {form!r}")
+    raise RangeError(f"form: expected 'ss' or 'tf', got {form!r}")
 
 
 def loop_poles(gain: float, dt: float, *, tau: float = 0.0) -> ComplexArray:

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_finite_float, as_float_array
-from .errors import DepthError, ShapeError
+from .errors import DepthError, RangeError, ShapeError
 
 __all__ = ["Camera"]
 
@@ -50,7 +50,7 @@ class Camera:
         for name in ("fx", "fy"):
             value = as_finite_float(getattr(self, name), name, units="px")
             if value <= 0.0:
-                raise ShapeError(f"{name}: expected a focal length > 0 px, got {value}")
+                raise RangeError(f"{name}: expected a focal length > 0 px, got {value}")
         for name in ("cx", "cy"):
             as_finite_float(getattr(self, name), name, units="px")
         for name in ("width", "height"):
@@ -73,7 +73,7 @@ class Camera:
         """
         fov = as_finite_float(fov_y_deg, "fov_y_deg", units="deg")
         if not 0.0 < fov < 180.0:
-            raise ShapeError(f"fov_y_deg: expected a field of view in (0, 180) deg, got {fov}")
+            raise RangeError(f"fov_y_deg: expected a field of view in (0, 180) deg, got {fov}")
         f = (height / 2.0) / math.tan(math.radians(fov) / 2.0)
         return cls(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0, width=width, height=height)
 

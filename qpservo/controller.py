@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, vector_fast
 from .bounds import Bounds, _bounds_unchecked, motion_time
 from .camera import Camera, _interaction
-from .errors import DepthError, ShapeError
+from .errors import DepthError, RangeError
 from .robot import Robot
 from .solvers.base import Step, StepSolver
 from .task import Depth
@@ -80,7 +80,7 @@ class ImageServo:
         self.target = as_float_array(target, "target", (None, 2), units="[px]").copy()
         self.gain = as_finite_float(gain, "gain")
         if self.gain <= 0.0:
-            raise ShapeError(f"gain: expected a gain > 0, got {self.gain}")
+            raise RangeError(f"gain: expected a gain > 0, got {self.gain}")
         self._fixed: FloatArray | None = None
         if isinstance(depth, str):
             if depth != "true":

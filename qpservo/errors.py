@@ -17,6 +17,7 @@ __all__ = [
     "MarkerNotFound",
     "NonFiniteError",
     "QpservoError",
+    "RangeError",
     "SequenceFormatError",
     "ShapeError",
     "SolverError",
@@ -31,6 +32,11 @@ class QpservoError(Exception):
 
 class ShapeError(QpservoError, ValueError):
     """An array argument has the wrong shape."""
+
+
+class RangeError(QpservoError, ValueError):
+    """A number is outside its allowed range (a gain <= 0, a focal length <= 0), or a choice is not one
+    of the allowed names."""
 
 
 class NonFiniteError(QpservoError, ValueError):

@@ -15,7 +15,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_float_array, vector_fast
-from .errors import JointLimitError, ShapeError
+from .errors import JointLimitError, RangeError, ShapeError
 
 __all__ = ["JointLimits", "Robot"]
 
@@ -54,9 +54,9 @@ class JointLimits:
                 f"q_min, q_max: expected q_min <= q_max, got {self.q_min.tolist()} and {self.q_max.tolist()}"
             )
         if (self.v_max <= 0).any() or not np.isfinite(self.v_max).all():
-            raise ShapeError(f"v_max: expected finite velocity limits > 0 rad/s, got {self.v_max.tolist()}")
+            raise RangeError(f"v_max: expected finite velocity limits > 0 rad/s, got {self.v_max.tolist()}")
         if (self.a_max <= 0).any():
-            raise ShapeError(f"a_max: expected acceleration limits > 0 rad/s², got {self.a_max.tolist()}")
+            raise RangeError(f"a_max: expected acceleration limits > 0 rad/s², got {self.a_max.tolist()}")
 
     @property
     def n(self) -> int:

@@ -22,7 +22,7 @@ from ._validation import FloatArray, as_finite_float, as_float_array
 from .bounds import motion_time
 from .camera import Camera
 from .controller import ImageServo
-from .errors import ShapeError, TimingError
+from .errors import RangeError, ShapeError, TimingError
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
 from .solvers.base import StepSolver
@@ -207,7 +207,7 @@ def simulate(
     motion_time(d, tau_model)
     lam = as_finite_float(gain, "gain")
     if lam <= 0.0:
-        raise ShapeError(f"gain: expected a gain > 0, got {lam}")
+        raise RangeError(f"gain: expected a gain > 0, got {lam}")
     fixed_depth: float | None = None if isinstance(depth, str) else as_finite_float(depth, "depth", units="m")
     q = robot.check_within_limits(robot.home if q0 is None else q0, name="q0").copy()
     start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))

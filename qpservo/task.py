@@ -161,7 +161,8 @@ def report_image_jacobian(
 
     CameraSim looks along its −z axis, so a point in front has ``z < 0``; the report used
     ``u = f x / z``, ``v = f y / z`` (origin at the principal point) and its image Jacobian with a
-    fixed ``z = −depth``. ``J(q)`` is the world-frame (6 × n) Jacobian of the tool and
+    fixed ``z = −depth``. ``J(q)`` is the (6 × n) Jacobian of the CameraSim frame's origin in world
+    axes (the report's tool Jacobian carried to the camera) and
     ``S(q) = diag(Rᵀ, Rᵀ)`` with ``R`` the world-from-CameraSim rotation.
     This function exists to check qpservo's conventions against the report's (see tests and
     ``docs/theory.md``): its ``Z`` equals `image_task`'s with the u rows negated.
@@ -191,10 +192,13 @@ def report_image_jacobian(
     S[3:, 3:] = R.T
     P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
     pc = (P - M.translation) @ R
+    d = as_finite_float(depth, "depth", units="m")
+    if d <= 0.0:
+        raise DepthError(f"depth: expected the report's depth > 0 m (its z = -depth in CameraSim), got {d}")
     f = camera.fx
     u = f * pc[:, 0] / pc[:, 2]
     v = f * pc[:, 1] / pc[:, 2]
-    z = -abs(depth)
+    z = -d
     rows = []
     for ui, vi in zip(u, v, strict=True):
         rows.append([-f / z, 0.0, ui / z, ui * vi / f, -(f * f + ui * ui) / f, vi])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from qpservo import analysis as an
-from qpservo.errors import NonFiniteError, QpservoError, ShapeError, TimingError
+from qpservo.errors import NonFiniteError, QpservoError, RangeError, ShapeError, TimingError
 
 DT = 0.04  # s, an arbitrary control period
 
@@ -223,12 +223,12 @@ def test_constant_velocity_segments_2d_and_min_length() -> None:
         ({"gain": 1.0, "dt": DT, "tau": DT}, TimingError),
         ({"gain": 1.0, "dt": DT, "tau": 2 * DT}, TimingError),
         ({"gain": 1.0, "dt": DT, "tau": -1e-3}, TimingError),
-        ({"gain": 0.0, "dt": DT}, ShapeError),
-        ({"gain": -1.0, "dt": DT}, ShapeError),
+        ({"gain": 0.0, "dt": DT}, RangeError),
+        ({"gain": -1.0, "dt": DT}, RangeError),
         ({"gain": float("nan"), "dt": DT}, NonFiniteError),
         ({"gain": 1.0, "dt": float("nan")}, NonFiniteError),
         ({"gain": 1.0, "dt": DT, "tau": float("inf")}, NonFiniteError),
-        ({"gain": 1.0, "dt": DT, "form": "zpk"}, ShapeError),
+        ({"gain": 1.0, "dt": DT, "form": "zpk"}, RangeError),
     ],
 )
 def test_loop_system_bad_arguments(kwargs: dict, error: type[Exception]) -> None:
@@ -254,7 +254,7 @@ def test_other_bad_arguments() -> None:
         an.predicted_tracking_error([], 1.0, DT)
     with pytest.raises(TimingError):
         an.predicted_tracking_error([1.0], 1.0, DT, tau=DT)
-    with pytest.raises(ShapeError):
+    with pytest.raises(RangeError):
         an.predicted_tracking_error([1.0], 0.0, DT)
     with pytest.raises(NonFiniteError):
         an.steady_state_error([1.0, np.inf], 1.0, DT)

@@ -9,7 +9,7 @@ import pytest
 from scipy.linalg import expm
 
 from qpservo.camera import Camera
-from qpservo.errors import DepthError, NonFiniteError, ShapeError
+from qpservo.errors import DepthError, NonFiniteError, RangeError, ShapeError
 
 F_WORKCELL = 384.0 / math.tan(math.radians(25.0))  # ≈ 823.49 px
 
@@ -67,12 +67,12 @@ def test_from_fov_uses_the_vertical_field_of_view() -> None:
 
 @pytest.mark.parametrize("fov", [0.0, -10.0, 180.0, 200.0])
 def test_from_fov_rejects_impossible_fields_of_view(fov: float) -> None:
-    with pytest.raises(ShapeError, match="fov_y_deg"):
+    with pytest.raises(RangeError, match="fov_y_deg"):
         Camera.from_fov(fov, 1024, 768)
 
 
 def test_camera_rejects_non_positive_focal_length_and_image_size() -> None:
-    with pytest.raises(ShapeError, match="fx"):
+    with pytest.raises(RangeError, match="fx"):
         Camera(fx=0.0, fy=800.0, cx=512.0, cy=384.0, width=1024, height=768)
     with pytest.raises(ShapeError, match="width"):
         Camera(fx=800.0, fy=800.0, cx=512.0, cy=384.0, width=0, height=768)

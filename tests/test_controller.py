@@ -7,7 +7,7 @@ import pytest
 
 from qpservo.bounds import joint_step_bounds
 from qpservo.controller import ImageServo
-from qpservo.errors import DepthError, ShapeError, TimingError
+from qpservo.errors import DepthError, RangeError, ShapeError, TimingError
 from qpservo.models import pa10, pa10_camera
 from qpservo.sequences import MARKER_START, marker_points
 from qpservo.solvers import QP, PseudoInverse
@@ -68,5 +68,5 @@ def test_bad_inputs() -> None:
         true_depth.step(robot.home, pixels, dt=0.01, depths=[0.5, -0.1, 0.5])
     with pytest.raises(DepthError, match="depth"):
         ImageServo(robot, camera, QP("daqp"), target=pixels, depth=0.0)
-    with pytest.raises(ShapeError, match="gain"):
+    with pytest.raises(RangeError, match="gain"):
         ImageServo(robot, camera, QP("daqp"), target=pixels, gain=-1.0)

@@ -20,6 +20,7 @@ from qpservo.errors import (
     MarkerNotFound,
     NonFiniteError,
     QpservoError,
+    RangeError,
     SequenceFormatError,
     ShapeError,
     SolverError,
@@ -91,8 +92,8 @@ CATALOGUE: dict[str, BadCall] = {
     "interaction: depths shape": BadCall(
         lambda: CAMERA.interaction_matrix(PIXELS, [0.5, 0.5]), ShapeError, r"^depths.*\(3,\)"
     ),
-    "camera: fx <= 0": BadCall(lambda: Camera(-1.0, 800.0, 512.0, 384.0, 1024, 768), ShapeError, r"^fx"),
-    "camera: fov": BadCall(lambda: Camera.from_fov(180.0, 1024, 768), ShapeError, r"^fov_y_deg"),
+    "camera: fx <= 0": BadCall(lambda: Camera(-1.0, 800.0, 512.0, 384.0, 1024, 768), RangeError, r"^fx"),
+    "camera: fov": BadCall(lambda: Camera.from_fov(180.0, 1024, 768), RangeError, r"^fov_y_deg"),
     # robot
     "robot: q short": BadCall(lambda: ROBOT.camera_pose(np.zeros(6)), ShapeError, r"^q: .*\(7,\)"),
     "robot: q long": BadCall(lambda: ROBOT.camera_jacobian(np.zeros(8)), ShapeError, r"^q: .*\(7,\)"),
@@ -167,11 +168,11 @@ CATALOGUE: dict[str, BadCall] = {
         lambda: QP("qpsolvers:no-such-solver"), UnknownBackendError, r"qpsolvers:no-such-solver"
     ),
     "QP: backend not a str": BadCall(lambda: QP(3), UnknownBackendError, r"^backend"),  # type: ignore[arg-type]
-    "QP: regularization 0": BadCall(lambda: QP("daqp", regularization=0.0), ShapeError, r"^regularization"),
-    "QP: tolerance < 0": BadCall(lambda: QP("daqp", tolerance=-1.0), ShapeError, r"^tolerance"),
-    "DLS: damping 0": BadCall(lambda: DampedLeastSquares(0.0), ShapeError, r"^damping"),
+    "QP: regularization 0": BadCall(lambda: QP("daqp", regularization=0.0), RangeError, r"^regularization"),
+    "QP: tolerance < 0": BadCall(lambda: QP("daqp", tolerance=-1.0), RangeError, r"^tolerance"),
+    "DLS: damping 0": BadCall(lambda: DampedLeastSquares(0.0), RangeError, r"^damping"),
     "DLS: damping NaN": BadCall(lambda: DampedLeastSquares(float("nan")), NonFiniteError, r"^damping"),
-    "pinv: saturation": BadCall(lambda: PseudoInverse("wrap"), ShapeError, r"^saturation"),  # type: ignore[arg-type]
+    "pinv: saturation": BadCall(lambda: PseudoInverse("wrap"), RangeError, r"^saturation"),  # type: ignore[arg-type]
 }
 
 for _solver_name, _make in SOLVERS.items():
@@ -221,6 +222,7 @@ ARGUMENT_ERRORS = (
     JointLimitError,
     UnknownBackendError,
     SequenceFormatError,
+    RangeError,
 )
 
 

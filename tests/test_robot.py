@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpservo.errors import JointLimitError, NonFiniteError, QpservoError, ShapeError
+from qpservo.errors import JointLimitError, NonFiniteError, QpservoError, RangeError, ShapeError
 from qpservo.robot import JointLimits, Robot
 
 TWO_LINK_URDF = """<?xml version="1.0"?>
@@ -188,9 +188,9 @@ def test_joint_limits_validation() -> None:
     ones = np.ones(2)
     with pytest.raises(ShapeError, match="q_min, q_max"):
         JointLimits(q_min=ones, q_max=-ones, v_max=ones, a_max=ones)
-    with pytest.raises(ShapeError, match="v_max"):
+    with pytest.raises(RangeError, match="v_max"):
         JointLimits(q_min=-ones, q_max=ones, v_max=np.array([1.0, 0.0]), a_max=ones)
-    with pytest.raises(ShapeError, match="a_max"):
+    with pytest.raises(RangeError, match="a_max"):
         JointLimits(q_min=-ones, q_max=ones, v_max=ones, a_max=np.array([1.0, -1.0]))
     with pytest.raises(ShapeError, match="v_max"):
         JointLimits(q_min=-ones, q_max=ones, v_max=np.ones(3), a_max=ones)

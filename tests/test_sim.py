@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpservo.camera import Camera
-from qpservo.errors import DepthError, JointLimitError, ShapeError, TimingError
+from qpservo.errors import DepthError, JointLimitError, RangeError, ShapeError, TimingError
 from qpservo.models import pa10, pa10_camera
 from qpservo.robot import JointLimits, Robot
 from qpservo.sequences import MARKER_START, load_sequence
@@ -170,7 +170,7 @@ def test_bad_inputs(robot: Robot, camera: Camera) -> None:
         simulate(robot, camera, "fast", 1, solver=QP("daqp"), dt=0.05, q0=np.r_[0, 3.0, 0, 0, 0, 0, 0])
     with pytest.raises(DepthError, match="depth"):
         simulate(robot, camera, "fast", 1, solver=QP("daqp"), dt=0.05, depth="guess")  # type: ignore[arg-type]
-    with pytest.raises(ShapeError, match="gain"):
+    with pytest.raises(RangeError, match="gain"):
         simulate(robot, camera, "fast", 1, solver=QP("daqp"), dt=0.05, gain=0.0)
     with pytest.raises(ShapeError, match="sequence"):
         simulate(robot, camera, np.zeros((3, 4)), 1, solver=QP("daqp"), dt=0.05)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpservo.bounds import Bounds
-from qpservo.errors import ShapeError
+from qpservo.errors import RangeError
 from qpservo.solvers import (
     DampedLeastSquares,
     PseudoInverse,
@@ -241,9 +241,9 @@ def test_solvers_are_step_solvers() -> None:
 
 
 def test_unknown_saturation_is_rejected() -> None:
-    with pytest.raises(ShapeError, match="saturation"):
+    with pytest.raises(RangeError, match="saturation"):
         PseudoInverse("squash")  # type: ignore[arg-type]
-    with pytest.raises(ShapeError, match="saturation"):
+    with pytest.raises(RangeError, match="saturation"):
         DampedLeastSquares(1.0, saturation="squash")  # type: ignore[arg-type]
 
 

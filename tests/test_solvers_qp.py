@@ -162,33 +162,18 @@ def test_random_set_has_active_and_inactive_boxes() -> None:
     assert sum(a >= 2 for a in active) >= 100
 
 
-LOOSE_POLISH_KKT = pytest.mark.xfail(
-    strict=True,
-    reason="qp.py _polish: a bound whose multiplier has the wrong sign by less than gtol is kept; along "
-    "directions of curvature ρ (1e-12 × mean diag ZᵀZ) that leaves dq up to gtol/ρ ≈ 1e-3 rad off the "
-    "optimum, whenever the first-order backend's active set is wrong",
-)
-NORMAL_EQUATIONS = pytest.mark.xfail(
-    strict=True,
-    reason="qp.py _free_solve / _regularized_least_norm solve the ρ-regularised least squares through "
-    "normal equations (ZᵀZ + ρI or ZZᵀ + ρI), which square cond(Z): 2e-6 rad off on PA10 problem 88 "
-    "(checked against an exact rational solve)",
-)
-
-
 def backend_params(failing: dict[str, pytest.MarkDecorator]) -> list[object]:
     return [pytest.param(name, marks=failing[name]) if name in failing else name for name in BACKENDS]
 
 
 @pytest.mark.parametrize("unconstrained_check", [True, False], ids=["check", "no-check"])
-@pytest.mark.parametrize("backend", backend_params({"proxqp": LOOSE_POLISH_KKT, "osqp": LOOSE_POLISH_KKT}))
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_qp_matches_bvls_on_random_problems(backend: str, unconstrained_check: bool) -> None:
     solver = QP(backend, unconstrained_check=unconstrained_check)
     worst, index = worst_error(solver, random_set(solver.regularization))
     assert worst <= DQ_TOL, f"problem {index}: max |dq - reference| = {worst:.3g} rad"
 
 
-@NORMAL_EQUATIONS
 @pytest.mark.parametrize("unconstrained_check", [True, False], ids=["check", "no-check"])
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_qp_matches_bvls_on_pa10_problems(backend: str, unconstrained_check: bool) -> None:
@@ -212,7 +197,7 @@ def test_pa10_set_binds_at_short_periods() -> None:
     assert sum(on_bound(p) == 0 for p in problems[2::3]) >= 5  # dt = 50 ms: often free
 
 
-@pytest.mark.parametrize("backend", backend_params({"proxqp": LOOSE_POLISH_KKT, "osqp": LOOSE_POLISH_KKT}))
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_cold_solver_matches_warm_solver(backend: str) -> None:
     warm = QP(backend, unconstrained_check=False)
     problems = random_set(warm.regularization)
@@ -453,15 +438,6 @@ def rank_one_example() -> StepInputs:
     return Z, rng.uniform(-1.0, 1.0, size=6) * 100.0, np.zeros(N_JOINTS), 0.05
 
 
-RANK_DEFICIENT_LEAST_NORM = pytest.mark.xfail(
-    strict=True,
-    reason="qp.py _regularized_least_norm (and _free_solve): Cholesky of Z Zᵀ + ρI with ρ = 1e-12 × mean "
-    "diag ZᵀZ has no accuracy check; for rank-deficient Z the step's task error is above the least-squares "
-    "minimum by ~1e-8 relative (least_norm_step checks its residual and falls back to lstsq, the QP does not)",
-)
-
-
-@RANK_DEFICIENT_LEAST_NORM
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(inputs=step_inputs(RANK_DEFICIENT))
 @example(inputs=rank_one_example())
@@ -469,7 +445,6 @@ def test_qp_objective_is_never_above_a_feasible_baseline_for_rank_deficient_z(ro
     assert_qp_not_worse_than_feasible_baselines(robot, inputs)
 
 
-@RANK_DEFICIENT_LEAST_NORM
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_unconstrained_step_for_a_rank_deficient_z_reaches_the_least_squares_minimum(backend: str) -> None:
     Z, dU, _, _ = rank_one_example()  # rank 1: dU is not reachable, the task error has a floor
@@ -629,7 +604,6 @@ def test_solver_recovers_after_a_fallback(tight_problem: StepProblem) -> None:
     np.testing.assert_allclose(step.dq, p.reference, atol=DQ_TOL)
 
 
-@LOOSE_POLISH_KKT
 @pytest.mark.parametrize("delta", [1e-4, 1e-3])
 @pytest.mark.parametrize("joint", [0, 3, 6])
 def test_polish_releases_a_bound_that_is_not_active(joint: int, delta: float) -> None:
@@ -652,11 +626,6 @@ def test_polish_releases_a_bound_that_is_not_active(joint: int, delta: float) ->
     np.testing.assert_allclose(step.dq, optimum, atol=DQ_TOL)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="qp.py _polish: gtol uses big = max(-min(lb), max(ub)), which is inf when any bound is infinite "
-    "(Bounds allows that), so gtol = inf and any wrong-sign multiplier is accepted",
-)
 def test_polish_checks_multipliers_when_a_bound_is_infinite() -> None:
     rng = np.random.default_rng(6)
     Z = rng.normal(size=(6, N_JOINTS)) * 1e3

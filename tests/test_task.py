@@ -120,11 +120,6 @@ def test_report_jacobian_is_ours_with_the_u_rows_negated(robot: Robot, camera: C
     np.testing.assert_allclose(least_norm_step(Z_report, flip * dU), least_norm_step(ours.Z, dU), rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="task.py report_image_jacobian does not validate depth: z = -abs(depth) accepts a negative depth "
-    "silently and depth = 0 raises ZeroDivisionError instead of DepthError",
-)
 @pytest.mark.parametrize("depth", [0.0, -0.5])
 def test_report_jacobian_rejects_a_non_positive_depth(robot: Robot, camera: Camera, depth: float) -> None:
     q = np.array(robot.home)

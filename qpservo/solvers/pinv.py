@@ -18,7 +18,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
-from ..errors import ShapeError
+from ..errors import RangeError
 from .base import Step, StepStatus, check_problem, count_active, task_objective
 
 __all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate", "spd_solve"]
@@ -131,7 +131,7 @@ class PseudoInverse:
 
     def __init__(self, saturation: Saturation = "scale") -> None:
         if saturation not in _SATURATIONS:
-            raise ShapeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
+            raise RangeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
         self.saturation: Saturation = saturation
         self.name = f"pinv-{saturation}"
 
@@ -180,9 +180,9 @@ class DampedLeastSquares:
     def __init__(self, damping: float, *, saturation: Saturation = "scale") -> None:
         lam = as_finite_float(damping, "damping", units="px/rad")
         if lam <= 0.0:
-            raise ShapeError(f"damping: expected a damping > 0 px/rad, got {lam}")
+            raise RangeError(f"damping: expected a damping > 0 px/rad, got {lam}")
         if saturation not in _SATURATIONS:
-            raise ShapeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
+            raise RangeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
         self.damping = lam
         self.saturation: Saturation = saturation
         self.name = "dls"

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from .._validation import FloatArray, as_finite_float, as_float_array
 from ..bounds import Bounds
-from ..errors import ShapeError
+from ..errors import RangeError, ShapeError
 
 __all__ = ["LinearInequality", "QPProblem", "QuadraticTerm", "build_qp", "regularization_weight"]
 
@@ -170,7 +170,7 @@ def build_qp(
     """
     reg = as_finite_float(regularization, "regularization")
     if reg <= 0.0:
-        raise ShapeError(f"regularization: expected a relative weight > 0, got {reg}")
+        raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
     n = Z.shape[1]
     if scale is None:
         scale = _mean_diagonal(Z)

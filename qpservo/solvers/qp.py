@@ -36,15 +36,14 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
-from scipy.linalg.lapack import dpotrs as _dpotrs
+from scipy.linalg.lapack import dgels as _dgels
 
 from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
-from ..errors import ShapeError, SolverError
+from ..errors import RangeError, ShapeError, SolverError
 from .backends import QPBackend, make_backend
 from .base import Step, StepStatus, check_problem, count_active, task_objective
-from .pinv import least_norm_step, spd_solve
+from .pinv import least_norm_step
 from .problem import LinearInequality, QPProblem, QuadraticTerm, _mean_diagonal, build_qp
 
 __all__ = ["QP"]
@@ -98,13 +97,13 @@ class QP:
     ) -> None:
         reg = as_finite_float(regularization, "regularization")
         if reg <= 0.0:
-            raise ShapeError(f"regularization: expected a relative weight > 0, got {reg}")
+            raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
         sreg = as_finite_float(solver_regularization, "solver_regularization")
         if sreg < reg:
             raise ShapeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
         tol = as_finite_float(tolerance, "tolerance")
         if tol <= 0.0:
-            raise ShapeError(f"tolerance: expected a tolerance > 0, got {tol}")
+            raise RangeError(f"tolerance: expected a tolerance > 0, got {tol}")
         self.backend: QPBackend = make_backend(backend, tolerance=tol)
         self.backend_name = backend
         self.name = f"qp-{backend}"
@@ -238,52 +237,36 @@ class QP:
         )
 
 
-def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatArray | None:
-    """``Zᵀ (Z Zᵀ + ρ I)⁻¹ dU`` from the ``2N × 2N`` system, or None if it fails."""
-    m = Z.shape[0]
-    if m == 0:
-        return np.zeros(Z.shape[1])
-    G = Z @ Z.T
-    G.flat[:: m + 1] += rho
-    y = spd_solve(G, dU)
-    if y is None:
-        return None
-    x = Z.T @ y
-    return x if math.isfinite(float(x @ x)) else None
+def _ridge(A: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
+    """``argmin ‖A x − r‖² + ρ‖x‖²`` by QR of the stacked ``[A; √ρ I]`` (LAPACK ``dgels``).
 
-
-def _free_solve(ZF: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
-    """``argmin ‖ZF x − r‖² + ρ‖x‖²`` accurately: Cholesky of the smaller normal system, refined.
-
-    The normal equations square the condition number of ``ZF``; one step of iterative
-    refinement with the same factor recover the digits lost (the polish decides active sets on
-    these answers, so they must be accurate).
+    QR does not square the condition number of ``A`` as the normal equations would, so the answer
+    is accurate to rounding even for the ill-conditioned or rank-deficient ``A`` of image tasks
+    (``√ρ I`` keeps the stack of full column rank); about 6 µs for 6 × 7. None if LAPACK fails.
     """
-    m, k = ZF.shape
-    if k <= m:
-        G = ZF.T @ ZF
-        G.ravel()[:: k + 1] += rho
-        b = ZF.T @ r
-    else:
-        G = ZF @ ZF.T
-        G.ravel()[:: m + 1] += rho
-        b = r
-    c, y, info = _dposv(G, b)
-    if info != 0:
-        return None
-    dy, info = _dpotrs(c, b - G @ y)
-    if info != 0:
-        return None
-    y = y + dy
-    # info == 0 twice: the factor is regular, so y (and x) are finite for finite data.
-    return y if k <= m else ZF.T @ y
+    m, k = A.shape
+    stack = np.empty((m + k, k))
+    stack[:m] = A
+    stack[m:] = 0.0
+    stack.ravel()[m * k :: k + 1] = math.sqrt(rho)
+    rhs = np.zeros(m + k)
+    rhs[:m] = r
+    _, x, info = _dgels(stack, rhs, overwrite_a=1, overwrite_b=1)
+    return x[:k] if info == 0 else None
+
+
+def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatArray | None:
+    """``Zᵀ (Z Zᵀ + ρ I)⁻¹ dU`` = ``argmin ‖Z x − dU‖² + ρ‖x‖²``, accurately (`_ridge`), or None."""
+    if Z.shape[0] == 0:
+        return np.zeros(Z.shape[1])
+    return _ridge(Z, dU, rho)
 
 
 def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float) -> FloatArray | None:
     """Make the backend's answer exact: primal active-set iterations warm-started from it.
 
     Starting from ``x`` clipped into the box, with the working set of joints on (within a small
-    tolerance of) a bound, each iteration solves the free joints exactly (`_free_solve`),
+    tolerance of) a bound, each iteration solves the free joints exactly (`_ridge`),
     then either steps to the nearest blocking bound (adding it) or, if the point is feasible,
     drops the bound whose multiplier has the wrong sign; it stops when the KKT conditions hold
     (Nocedal & Wright, Numerical Optimization, §16.3). A backend that found the right active set
@@ -305,17 +288,17 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
         elif v <= lo[i] + near:
             state[i], v = -1, lo[i]
         xs[i] = v
-    # Rounding in the gradient is about eps ‖Z‖ (‖Z‖ ‖x‖ + ‖dU‖); stay well above it.
+    # Rounding in the gradient is about eps ‖Z‖ (‖Z‖ ‖x‖ + ‖dU‖): a few times that tells a
+    # wrong-sign multiplier from noise, even along directions whose curvature is only ρ.
     zn2 = p.scale * n
-    big = max(-min(lo), max(hi), 0.0)
-    gtol = 1e-14 * (zn2 * big + math.sqrt(zn2 * float(dU @ dU))) + 1e-300
+    dun = math.sqrt(zn2 * float(dU @ dU))
     for _ in range(4 * n + 2):
         free = [i for i in range(n) if state[i] == 0]
         fixed = [i for i in range(n) if state[i] != 0]
         target = list(xs)
         if free:
             r = dU - Z @ np.array([0.0 if state[i] == 0 else xs[i] for i in range(n)]) if fixed else dU
-            xf = _free_solve(Z[:, free] if fixed else Z, r, rho)
+            xf = _ridge(Z[:, free] if fixed else Z, r, rho)
             if xf is None:
                 return None
             for i, v in zip(free, xf.tolist(), strict=True):
@@ -346,12 +329,40 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
         # Multipliers: on an upper bound the gradient must be <= 0, on a lower bound >= 0.
         xa = np.array(xs)
         g = (Z.T @ (Z @ xa - dU) + rho * xa).tolist()
+        gtol = 1e-15 * (zn2 * max(-min(xs), max(xs)) + dun) + 1e-300
         worst, wrong = -1, gtol
         for i in fixed:
             w = g[i] if state[i] > 0 else -g[i]
             if w > wrong:
                 worst, wrong = i, w
         if worst < 0:
-            return xa
+            worst = _release_test(Z, dU, rho, xs, state, [i for i in fixed if abs(g[i]) <= 1e6 * gtol])
+            if worst < 0:
+                return xa
         state[worst] = 0
     return None
+
+
+def _release_test(
+    Z: FloatArray, dU: FloatArray, rho: float, xs: list[float], state: list[int], candidates: list[int]
+) -> int:
+    """A bound among ``candidates`` that is not really active, or -1.
+
+    A multiplier within a few orders of rounding of zero has no reliable sign: along directions
+    whose curvature is only ρ it is tiny although the bound is wrong. Its sign is that of the move
+    the joint makes when released, which the accurate QR solve does give: release each candidate
+    in turn and report the first that moves off its bound into the box.
+    """
+    n = len(xs)
+    for i in candidates:
+        trial = list(state)
+        trial[i] = 0
+        free = [j for j in range(n) if trial[j] == 0]
+        r = dU - Z @ np.array([0.0 if trial[j] == 0 else xs[j] for j in range(n)])
+        xf = _ridge(Z[:, free], r, rho)
+        if xf is None:
+            continue
+        moved = float(xf[free.index(i)]) - xs[i]
+        if (state[i] > 0 and moved < 0.0) or (state[i] < 0 and moved > 0.0):
+            return i
+    return -1
