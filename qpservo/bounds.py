@@ -39,6 +39,7 @@ class Bounds:
 
     lb: FloatArray
     ub: FloatArray
+    # None at construction means "the same as lb/ub"; __post_init__ always stores an array.
     velocity_lb: FloatArray = None  # type: ignore[assignment]
     velocity_ub: FloatArray = None  # type: ignore[assignment]
 

@@ -57,9 +57,11 @@ class Step:
     fallback
         Whether the solver fell back to the clipped baseline.
     iterations
-        Backend iterations (0 where not applicable).
+        Backend iterations; 0 when the backend was not called (the unconstrained check answered) or
+        does not report them (qpsolvers backends).
     message
-        Human-readable detail (why it fell back, what was projected); empty when optimal.
+        Human-readable detail: why it fell back, what was projected, or that a backend which stopped
+        short had its answer completed and verified by the exact polish; empty otherwise.
     """
 
     dq: FloatArray

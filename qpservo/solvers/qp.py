@@ -15,13 +15,17 @@ regularised with ``solver_regularization`` (1e-9 by default, condition number ab
 its answer only serves to find the active set. Two exact steps make the answer that of the stated
 QP whatever the backend:
 
-1. *Unconstrained check.* The QP is convex, so if its unconstrained minimiser, computed from the
-   well-conditioned ``2N × 2N`` system by Cholesky, lies inside the bounds it is the solution; the
-   backend is not called (``Step.iterations == 0``). Disable with ``unconstrained_check=False``.
+1. *Unconstrained check.* The QP is convex, so if its unconstrained minimiser, computed from a QR
+   factorisation of ``[Z; √ρ I]`` (no squared conditioning), lies inside the bounds it is the
+   solution; the backend is not called (``Step.iterations == 0``). After a step that ended on a bound
+   the check is skipped (the next step usually binds too). Disable with ``unconstrained_check=False``.
 2. *Active-set polish.* Otherwise primal active-set iterations warm-started from the backend's
-   answer (free joints solved exactly from the ``2N × 2N`` system) stop when the KKT conditions of
-   the stated QP hold: one iteration when the backend's active set was right. If they do not
-   converge, the backend's answer is kept. Disable with ``polish=False``.
+   answer (free joints solved exactly by the same QR solve) stop when the KKT conditions of the
+   stated QP hold: one iteration when the backend's active set was right. A multiplier within
+   rounding of zero is tested by releasing its bound. If they do not converge, the backend's answer
+   is kept. Disable with ``polish=False``. With ``LinearInequality`` rows there is no polish: the
+   answer is the backend's, to its tolerance (daqp, an active-set solver, is exact; OSQP and ProxQP
+   can be off by 1e-3 rad along weak directions).
 
 Safety: the returned step is always finite and inside ``[lb, ub]``. A backend overshoot beyond
 1e-9 rad is projected back (status ``projected``); a failure or infeasible problem falls back to the
