@@ -50,7 +50,8 @@ def _git_commit() -> str:
             cwd=os.path.dirname(os.path.abspath(__file__)),
         )
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            # Only the code counts: regenerated results under docs/ do not make the commit "dirty".
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", "qpservo", "benchmarks", "pyproject.toml"],
             capture_output=True,
             text=True,
             check=False,
