@@ -7,7 +7,8 @@ is kept between periods, so QP backends stay warm.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import math
+from typing import NamedTuple, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -15,7 +16,7 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, vector_fast
 from .bounds import Bounds, _bounds_unchecked, motion_time
 from .camera import Camera, _interaction
-from .errors import DepthError, RangeError
+from .errors import DepthError, NonFiniteError, RangeError
 from .robot import Robot
 from .solvers.base import Step, StepSolver
 from .task import Depth
@@ -141,10 +142,34 @@ class ImageServo:
         ServoStep
             The step (``.step.dq`` [rad]), ``Z``, ``dU`` and the bounds.
         """
-        span = motion_time(dt, tau)
+        if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf:
+            span = dt - tau
+        else:
+            span = motion_time(dt, tau)
         robot = self.robot
-        qa = robot.check_q(q)
-        uv = matrix_fast(pixels, "pixels", self._n, 2, units="[px]")
+        n = robot.model.nv
+        # Fast path: right types and shapes are checked here, finiteness once on the derived Z and
+        # dU below (NaN and inf propagate into them); anything odd goes through the full, named
+        # checks so the error says which argument is wrong.
+        fast = (
+            type(q) is np.ndarray
+            and q.dtype == np.float64
+            and q.shape == (n,)
+            and type(pixels) is np.ndarray
+            and pixels.dtype == np.float64
+            and pixels.shape == (self._n, 2)
+            and (
+                jacobian is None
+                or (type(jacobian) is np.ndarray and jacobian.dtype == np.float64 and jacobian.shape == (6, n))
+            )
+        )
+        if fast:
+            qa, uv = cast(FloatArray, q), cast(FloatArray, pixels)
+            J = robot.camera_jacobian(qa) if jacobian is None else cast(FloatArray, jacobian)
+        else:
+            qa = robot.check_q(q)
+            uv = matrix_fast(pixels, "pixels", self._n, 2, units="[px]")
+            J = robot.camera_jacobian(qa) if jacobian is None else matrix_fast(jacobian, "jacobian", 6, n)
         if self._fixed is not None:
             z = self._fixed
         else:
@@ -153,13 +178,21 @@ class ImageServo:
             z = vector_fast(depths, "depths", self._n, units="[m]")
             if (z <= 0.0).any():
                 raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
-        J = robot.camera_jacobian(qa) if jacobian is None else matrix_fast(jacobian, "jacobian", 6, robot.n)
         err = self.target - uv
         if feedforward is not None:
             err = err + as_float_array(feedforward, "feedforward", self.target.shape, units="[px]")
-        dU = self.gain * err.reshape(-1)
+        dU = err.ravel()
+        if self.gain != 1.0:
+            dU = self.gain * dU
         fx, fy, cx, cy = self._intrinsics
         Z = _interaction(fx, fy, cx, cy, uv, z) @ J
+        if fast and not math.isfinite(float(dU @ dU) + float(Z.ravel() @ Z.ravel()) + float(qa @ qa)):
+            # Something was NaN or inf: let the full checks name it.
+            robot.check_q(q)
+            matrix_fast(pixels, "pixels", self._n, 2, units="[px]")
+            if jacobian is not None:
+                matrix_fast(jacobian, "jacobian", 6, n)
+            raise NonFiniteError("Z, dU: expected finite values; the image Jacobian or error is not finite")
         v_max, q_min, q_max = self._limits
         vel = v_max * span
         nvel = -vel

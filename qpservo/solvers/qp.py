@@ -121,6 +121,7 @@ class QP:
         self.strict = strict
         self._last: FloatArray | None = None
         self._was_active = False
+        self._buffers: Buffers = {}
 
     def build(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> QPProblem:
         """The `QPProblem` handed to the backend for ``(Z, dU, bounds)``."""
@@ -145,7 +146,7 @@ class QP:
         # After a step on its bounds the next one usually is too: then go straight to the backend
         # (the polish would find an unconstrained optimum anyway).
         if self.unconstrained_check and simple and not self._was_active:
-            x = _regularized_least_norm(Za, dUa, rho)
+            x = _regularized_least_norm(Za, dUa, rho, self._buffers)
             if x is not None and bool((x >= lb).all() and (x <= ub).all()) and self._rows_ok(x):
                 self._last = x
                 return self._step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
@@ -166,7 +167,7 @@ class QP:
             # A backend that stopped short ("solved inaccurate", iteration limit) may still have found
             # the active set: the exact polish verifies the KKT conditions, or the step falls back.
             assert x is not None
-            verified = _polish(Za, dUa, problem, x, rho)
+            verified = _polish(Za, dUa, problem, x, rho, self._buffers)
             if verified is not None:
                 message = f"{self.backend.name}: {result.status}; answer completed and verified by the exact polish"
                 result = result._replace(ok=True)
@@ -185,7 +186,7 @@ class QP:
             )
         polished = None
         if self.polish and simple and problem.m == 0 and not message:
-            polished = _polish(Za, dUa, problem, x, rho)
+            polished = _polish(Za, dUa, problem, x, rho, self._buffers)
         status = StepStatus.OPTIMAL
         if polished is not None:
             x = polished  # exactly inside the box by construction
@@ -241,32 +242,45 @@ class QP:
         )
 
 
-def _ridge(A: FloatArray, r: FloatArray, rho: float) -> FloatArray | None:
+Buffers = dict[tuple[int, int], tuple[FloatArray, FloatArray]]
+
+
+def _ridge(A: FloatArray, r: FloatArray, rho: float, buffers: Buffers | None = None) -> FloatArray | None:
     """``argmin ‖A x − r‖² + ρ‖x‖²`` by QR of the stacked ``[A; √ρ I]`` (LAPACK ``dgels``).
 
     QR does not square the condition number of ``A`` as the normal equations would, so the answer
     is accurate to rounding even for the ill-conditioned or rank-deficient ``A`` of image tasks
     (``√ρ I`` keeps the stack of full column rank); about 6 µs for 6 × 7. None if LAPACK fails.
+    The stacked matrix and right-hand side can live in ``buffers``, kept per shape by the caller (one
+    per solver, so solvers in different threads never share them); their zero blocks stay zero, as
+    LAPACK works on copies.
     """
     m, k = A.shape
-    stack = np.empty((m + k, k))
+    pair = None if buffers is None else buffers.get((m, k))
+    if pair is None:
+        pair = (np.zeros((m + k, k)), np.zeros(m + k))
+        if buffers is not None:
+            buffers[(m, k)] = pair
+    stack, rhs = pair
     stack[:m] = A
-    stack[m:] = 0.0
     stack.ravel()[m * k :: k + 1] = math.sqrt(rho)
-    rhs = np.zeros(m + k)
     rhs[:m] = r
-    _, x, info = _dgels(stack, rhs, overwrite_a=1, overwrite_b=1)
+    _, x, info = _dgels(stack, rhs)
     return x[:k] if info == 0 else None
 
 
-def _regularized_least_norm(Z: FloatArray, dU: FloatArray, rho: float) -> FloatArray | None:
+def _regularized_least_norm(
+    Z: FloatArray, dU: FloatArray, rho: float, buffers: Buffers | None = None
+) -> FloatArray | None:
     """``Zᵀ (Z Zᵀ + ρ I)⁻¹ dU`` = ``argmin ‖Z x − dU‖² + ρ‖x‖²``, accurately (`_ridge`), or None."""
     if Z.shape[0] == 0:
         return np.zeros(Z.shape[1])
-    return _ridge(Z, dU, rho)
+    return _ridge(Z, dU, rho, buffers)
 
 
-def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float) -> FloatArray | None:
+def _polish(
+    Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float, buffers: Buffers | None = None
+) -> FloatArray | None:
     """Make the backend's answer exact: primal active-set iterations warm-started from it.
 
     Starting from ``x`` clipped into the box, with the working set of joints on (within a small
@@ -302,7 +316,7 @@ def _polish(Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: flo
         target = list(xs)
         if free:
             r = dU - Z @ np.array([0.0 if state[i] == 0 else xs[i] for i in range(n)]) if fixed else dU
-            xf = _ridge(Z[:, free] if fixed else Z, r, rho)
+            xf = _ridge(Z[:, free] if fixed else Z, r, rho, buffers)
             if xf is None:
                 return None
             for i, v in zip(free, xf.tolist(), strict=True):
