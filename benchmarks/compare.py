@@ -26,6 +26,7 @@ import numpy as np
 
 from benchmarks.common import BASELINE, controller_names, environment, make_controller
 from qpservo.sequences import SEQUENCE_NAMES
+from qpservo.trace import SUMMARY_KEYS
 
 #: The report's ΔT grids [s]: 1000..50 ms by 50 ms, then 20..5 ms by 1 ms.
 DT_GRID = tuple(round(0.05 * k, 3) for k in range(20, 0, -1)) + tuple(round(0.001 * k, 3) for k in range(20, 4, -1))
@@ -39,24 +40,8 @@ QUICK = {
     "controllers": ("pinv-scale", "pinv-clip", "qp-daqp"),
 }
 
-RECORD_KEYS = (
-    "sequence",
-    "points",
-    "dt",
-    "controller",
-    "tau",
-    "depth",
-    "steps",
-    "max_error_px",
-    "rms_error_px",
-    "max_error_after_start_px",
-    "velocity_violations",
-    "position_violations",
-    "lost_steps",
-    "solve_time_median_us",
-    "solve_time_p99_us",
-    "fallbacks",
-)
+#: Keys of a record: the run's parameters, then `Trace.summary()`'s.
+RECORD_KEYS = ("sequence", "points", "dt", "controller", "tau", "depth", *SUMMARY_KEYS)
 
 
 @dataclass(frozen=True)

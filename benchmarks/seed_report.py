@@ -35,13 +35,13 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.common import make_controller
 from qpservo import analysis, plotting
 from qpservo.camera import Camera
 from qpservo.models import pa10, pa10_camera
 from qpservo.robot import Robot
 from qpservo.sequences import load_sequence, marker_points
 from qpservo.sim import simulate
-from qpservo.solvers import QP, PseudoInverse, StepSolver
 from qpservo.trace import SUMMARY_KEYS, Trace
 
 SEQUENCES = ("slow", "medium", "fast")
@@ -73,21 +73,12 @@ def _models() -> tuple[Robot, Camera]:
     return _MODELS
 
 
-def make_solver(controller: str) -> StepSolver:
-    """A fresh solver for a controller name of :data:`CONTROLLERS`."""
-    if controller == "pinv-scale":
-        return PseudoInverse("scale")
-    if controller == "qp-daqp":
-        return QP("daqp")
-    raise ValueError(f"unknown controller {controller!r}; known: {list(CONTROLLERS)}")
-
-
 def run(sequence: str, points: int, dt_ms: float, controller: str, **kwargs: Any) -> Trace:
     """One servo run with the 2016 settings (depth 0.5 m, τ = 0, λ = 1 unless overridden)."""
     robot, camera = _models()
     options: dict[str, Any] = {"tau": TAU, "gain": GAIN, "depth": DEPTH}
     options.update(kwargs)
-    return simulate(robot, camera, sequence, points, solver=make_solver(controller), dt=dt_ms * 1e-3, **options)
+    return simulate(robot, camera, sequence, points, solver=make_controller(controller), dt=dt_ms * 1e-3, **options)
 
 
 def _sweep_job(job: tuple[str, int, float, str]) -> dict[str, Any]:

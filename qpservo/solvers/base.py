@@ -12,7 +12,7 @@ from .._validation import FloatArray, matrix_fast, vector_fast
 from ..bounds import Bounds
 from ..errors import BoundsError, ShapeError
 
-__all__ = ["Step", "StepSolver", "StepStatus", "check_problem", "count_active", "task_objective"]
+__all__ = ["CheckedSolver", "Step", "StepSolver", "StepStatus", "check_problem", "count_active", "task_objective"]
 
 #: Distance from a bound [rad] within which a joint counts as on that bound.
 ACTIVE_TOL = 1e-9
@@ -88,6 +88,27 @@ class StepSolver(Protocol):
     def reset(self) -> None:
         """Forget warm-start state (call between independent runs)."""
         ...
+
+
+class CheckedSolver:
+    """Base of qpservo's solvers: ``solve`` checks the arguments, then calls ``solve_trusted``.
+
+    Subclasses implement ``solve_trusted(Z, dU, bounds)``, the unchecked entry point that
+    `qpservo.ImageServo` uses for the ``(Z, dU, bounds)`` it builds itself.
+    """
+
+    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """Choose ``dq`` for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds`` [rad].
+
+        Raises ``ShapeError``/``NonFiniteError`` naming the argument, or ``BoundsError`` if the
+        bounds do not match ``Z``'s columns.
+        """
+        Za, dUa = check_problem(Z, dU, bounds)
+        return self.solve_trusted(Za, dUa, bounds)
+
+    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """`solve` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+        raise NotImplementedError
 
 
 def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArray, FloatArray]:

@@ -19,7 +19,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
 from ..errors import RangeError
-from .base import Step, StepStatus, check_problem, count_active, task_objective
+from .base import CheckedSolver, Step, StepStatus, count_active, task_objective
 
 __all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate", "spd_solve"]
 
@@ -114,7 +114,42 @@ def saturate(dq: FloatArray, lb: FloatArray, ub: FloatArray, method: Saturation)
     return np.minimum(np.maximum(dq / worst, lb), ub), True
 
 
-class PseudoInverse:
+class _SaturatedLeastSquares(CheckedSolver):
+    """A (damped) least-norm step, saturated to the velocity box: the baselines' common body."""
+
+    damping: float
+    saturation: Saturation
+
+    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
+        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+        t0 = time.perf_counter()
+        dq = least_norm_step(Z, dU, damping=self.damping)
+        dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
+        if self.saturation == "none":
+            status = StepStatus.UNBOUNDED
+        else:
+            status = StepStatus.SATURATED if changed else StepStatus.OPTIMAL
+        elapsed = time.perf_counter() - t0
+        return Step(
+            dq=dq,
+            status=status,
+            solve_time=elapsed,
+            objective=task_objective(Z, dU, dq),
+            active_bounds=count_active(dq, bounds),
+            saturated=changed,
+        )
+
+    def reset(self) -> None:
+        """Nothing to forget: these steps have no state."""
+
+
+def _check_saturation(saturation: str) -> Saturation:
+    if saturation not in _SATURATIONS:
+        raise RangeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
+    return saturation  # type: ignore[return-value]
+
+
+class PseudoInverse(_SaturatedLeastSquares):
     """The 2016 baseline step: least-norm pseudo-inverse, then saturation to the velocity box.
 
     Parameters
@@ -130,43 +165,15 @@ class PseudoInverse:
     """
 
     def __init__(self, saturation: Saturation = "scale") -> None:
-        if saturation not in _SATURATIONS:
-            raise RangeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
-        self.saturation: Saturation = saturation
+        self.saturation = _check_saturation(saturation)
+        self.damping = 0.0
         self.name = f"pinv-{saturation}"
-
-    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """Least-norm step for ``Z`` (2N, n) [px/rad] and ``dU`` (2N,) [px], saturated; see class docs."""
-        Za, dUa = check_problem(Z, dU, bounds)
-        return self.solve_trusted(Za, dUa, bounds)
-
-    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
-        t0 = time.perf_counter()
-        Za, dUa = Z, dU
-        dq = least_norm_step(Za, dUa)
-        dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
-        status = StepStatus.UNBOUNDED if self.saturation == "none" else StepStatus.OPTIMAL
-        if changed:
-            status = StepStatus.SATURATED
-        elapsed = time.perf_counter() - t0
-        return Step(
-            dq=dq,
-            status=status,
-            solve_time=elapsed,
-            objective=task_objective(Za, dUa, dq),
-            active_bounds=count_active(dq, bounds),
-            saturated=changed,
-        )
-
-    def reset(self) -> None:
-        """Nothing to forget: the baseline has no state."""
 
     def __repr__(self) -> str:
         return f"PseudoInverse(saturation={self.saturation!r})"
 
 
-class DampedLeastSquares:
+class DampedLeastSquares(_SaturatedLeastSquares):
     """Damped least-squares step ``Zᵀ (Z Zᵀ + λ² I)⁻¹ dU``, then saturation like the baseline.
 
     Parameters
@@ -181,38 +188,9 @@ class DampedLeastSquares:
         lam = as_finite_float(damping, "damping", units="px/rad")
         if lam <= 0.0:
             raise RangeError(f"damping: expected a damping > 0 px/rad, got {lam}")
-        if saturation not in _SATURATIONS:
-            raise RangeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
+        self.saturation = _check_saturation(saturation)
         self.damping = lam
-        self.saturation: Saturation = saturation
         self.name = "dls"
-
-    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """Damped step for ``Z`` (2N, n) [px/rad] and ``dU`` (2N,) [px], saturated."""
-        Za, dUa = check_problem(Z, dU, bounds)
-        return self.solve_trusted(Za, dUa, bounds)
-
-    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
-        t0 = time.perf_counter()
-        Za, dUa = Z, dU
-        dq = least_norm_step(Za, dUa, damping=self.damping)
-        dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
-        status = StepStatus.SATURATED if changed else StepStatus.OPTIMAL
-        if self.saturation == "none":
-            status = StepStatus.UNBOUNDED
-        elapsed = time.perf_counter() - t0
-        return Step(
-            dq=dq,
-            status=status,
-            solve_time=elapsed,
-            objective=task_objective(Za, dUa, dq),
-            active_bounds=count_active(dq, bounds),
-            saturated=changed,
-        )
-
-    def reset(self) -> None:
-        """Nothing to forget."""
 
     def __repr__(self) -> str:
         return f"DampedLeastSquares(damping={self.damping!r}, saturation={self.saturation!r})"

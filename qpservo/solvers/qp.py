@@ -46,7 +46,7 @@ from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
 from ..errors import RangeError, ShapeError, SolverError
 from .backends import QPBackend, make_backend
-from .base import Step, StepStatus, check_problem, count_active, task_objective
+from .base import CheckedSolver, Step, StepStatus, check_problem, count_active, task_objective
 from .pinv import least_norm_step
 from .problem import LinearInequality, QPProblem, QuadraticTerm, _mean_diagonal, build_qp
 
@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 PROJECTION_TOL = 1e-9
 
 
-class QP:
+class QP(CheckedSolver):
     """Bounded least-squares step solved by a QP backend with a persistent, warm-started workspace.
 
     Parameters
@@ -129,11 +129,6 @@ class QP:
         return build_qp(
             Za, dUa, bounds, regularization=self.solver_regularization, terms=self.terms, constraints=self.constraints
         )
-
-    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """Solve the step QP for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds`` [rad]."""
-        Za, dUa = check_problem(Z, dU, bounds)
-        return self.solve_trusted(Za, dUa, bounds)
 
     def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
         """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
