@@ -48,8 +48,8 @@ __all__ = [
     "save_figure",
 ]
 
-#: File suffixes `save_figure` (and every ``path=`` argument) accepts.
 FIGURE_FORMATS = (".png", ".svg")
+"""File suffixes `save_figure` (and every ``path=`` argument) accepts."""
 
 #: Resolution of saved PNG files [dots per inch].
 _DPI = 100

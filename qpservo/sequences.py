@@ -28,8 +28,8 @@ __all__ = [
     "rpy_matrix",
 ]
 
-#: Built-in sequences (``MarkerMotion{Slow,Medium,Fast}.txt``).
 SEQUENCE_NAMES = ("slow", "medium", "fast")
+"""Built-in sequences (``MarkerMotion{Slow,Medium,Fast}.txt``)."""
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
@@ -56,8 +56,8 @@ def pose_from_xyz_rpy(xyz: ArrayLike, rpy: ArrayLike) -> FloatArray:
     return T
 
 
-#: The workcell's starting ``Marker`` pose: Pos (−0.0315, −0.819, 1.649), RPY (0, 0, −90°).
 MARKER_START = pose_from_xyz_rpy((-0.0315, -0.819, 1.649), (0.0, 0.0, -np.pi / 2))
+"""The workcell's starting ``Marker`` pose: Pos (−0.0315, −0.819, 1.649), RPY (0, 0, −90°)."""
 MARKER_START.flags.writeable = False
 
 

@@ -14,10 +14,9 @@ from ._validation import FloatArray
 
 __all__ = ["LIMIT_TOL", "SUMMARY_KEYS", "Trace"]
 
-#: Tolerance of the limit-violation counts [rad] and [rad/s].
 LIMIT_TOL = 1e-9
+"""Tolerance of the limit-violation counts [rad] and [rad/s]."""
 
-#: Keys of `Trace.summary`, in order.
 SUMMARY_KEYS = (
     "steps",
     "max_error_px",
@@ -30,6 +29,7 @@ SUMMARY_KEYS = (
     "solve_time_p99_us",
     "fallbacks",
 )
+"""Keys of `Trace.summary`, in order."""
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from ..robot import Robot
 
 __all__ = ["PA10_HOME", "pa10", "pa10_camera"]
 
-#: The workcell's ``Home`` configuration [rad], where every 2016 run starts.
 PA10_HOME = (0.0, -0.65, 0.0, 1.8, 0.0, 0.42, 0.0)
+"""The workcell's ``Home`` configuration [rad], where every 2016 run starts."""
 
 #: Acceleration limits of the PA10 from ``pa10.xml`` [deg/s²] (URDF has no field for them).
 _PA10_ACC_DEG = (180.0, 200.0, 360.0, 300.0, 540.0, 360.0, 720.0)

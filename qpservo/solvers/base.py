@@ -14,8 +14,8 @@ from ..errors import BoundsError, ShapeError
 
 __all__ = ["CheckedSolver", "Step", "StepSolver", "StepStatus", "check_problem", "count_active", "task_objective"]
 
-#: Distance from a bound [rad] within which a joint counts as on that bound.
 ACTIVE_TOL = 1e-9
+"""Distance from a bound [rad] within which a joint counts as on that bound."""
 
 
 class StepStatus(str, Enum):

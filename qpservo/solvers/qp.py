@@ -54,8 +54,8 @@ __all__ = ["QP"]
 
 log = logging.getLogger(__name__)
 
-#: Overshoot of a bound [rad] above which a projection is reported in the status.
 PROJECTION_TOL = 1e-9
+"""Overshoot of a bound [rad] above which a projection is reported in the status."""
 
 
 class QP(CheckedSolver):
