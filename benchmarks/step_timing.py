@@ -3,8 +3,9 @@
     python -m benchmarks.step_timing [--repeat 5] [--sequence medium] [--dt 0.01] [--json PATH]
 
 A baseline run of the PA10 tracking 3 points records its configurations and marker poses, and the
-points' pixels are projected from them; then for each controller, each recorded step is timed
-whole: kinematics and camera Jacobian, Z, bounds and the solve (``ImageServo.step``). Medians and
+points' pixels are projected from them; then each recorded step is timed whole for every controller
+(kinematics and camera Jacobian, Z, bounds and the solve: ``ImageServo.step``), in rounds: each
+round runs every controller over all problems in turn, so machine noise falls on all alike. Medians and
 p99 in µs, and the ratio to the baseline measured in the same run. Optionally (``--pink``),
 pink's ``solve_ik`` on a comparable differential-IK step with the same backend and limits.
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,10 +39,13 @@ def record_problems(sequence: str, points: int, dt: float) -> tuple[np.ndarray, 
     return q_before[keep], poses[: trace.steps][keep], trace.target
 
 
-def time_controller(
-    name: str, qs: np.ndarray, poses: np.ndarray, target: np.ndarray, points: np.ndarray, *, dt: float, repeat: int
-) -> np.ndarray:
-    """Wall time [s] of each whole control step, ``repeat`` passes over the recorded problems."""
+StepFn = Callable[[int], object]
+
+
+def controller_step(
+    name: str, qs: np.ndarray, poses: np.ndarray, target: np.ndarray, points: np.ndarray, *, dt: float
+) -> tuple[Callable[[], None], StepFn]:
+    """``(reset, step)`` for a controller: ``step(i)`` runs one whole control step on problem ``i``."""
     robot, camera = pa10(), pa10_camera()
     servo = ImageServo(robot, camera, make_controller(name), target=target, depth=0.5)
     # The measurement (here the exact projection) is not part of the control step: do it first.
@@ -48,22 +53,19 @@ def time_controller(
     for q, pose in zip(qs, poses, strict=True):
         world = points @ pose[:3, :3].T + pose[:3, 3]
         pixels.append(camera.project(points_in_camera(robot.camera_pose(q), world))[0])
-    out = np.empty(repeat * qs.shape[0])
-    i = 0
-    perf = time.perf_counter
-    for _ in range(repeat):
-        servo.reset()
-        for q, uv in zip(qs, pixels, strict=True):
-            t0 = perf()
-            _, _, J = robot.camera_kinematics(q)
-            servo.step(q, uv, dt=dt, jacobian=J)
-            out[i] = perf() - t0
-            i += 1
-    return out
+    kinematics = robot.camera_kinematics
+    step = servo.step
+
+    def one(i: int) -> object:
+        q = qs[i]
+        _, _, J = kinematics(q)
+        return step(q, pixels[i], dt=dt, jacobian=J)
+
+    return servo.reset, one
 
 
-def time_pink(qs: np.ndarray, *, dt: float, repeat: int, backend: str = "daqp") -> np.ndarray | None:
-    """Wall time [s] of pink's ``solve_ik`` for a camera-frame task with velocity and configuration limits."""
+def pink_step(qs: np.ndarray, *, dt: float, backend: str = "daqp") -> tuple[Callable[[], None], StepFn] | None:
+    """``(reset, step)`` for pink's ``solve_ik`` on a camera-frame task with velocity and configuration limits."""
     try:
         import pink
         from pink.limits import ConfigurationLimit, VelocityLimit
@@ -74,20 +76,36 @@ def time_pink(qs: np.ndarray, *, dt: float, repeat: int, backend: str = "daqp") 
     model = robot.model
     data = model.createData()
     task = FrameTask(robot.camera_frame, position_cost=1.0, orientation_cost=1.0)
+    task.set_target(pink.Configuration(model, data, qs[0]).get_transform_frame_to_world(robot.camera_frame))
     limits = [ConfigurationLimit(model), VelocityLimit(model)]
-    out = np.empty(repeat * qs.shape[0])
-    i = 0
+
+    def one(i: int) -> object:
+        configuration = pink.Configuration(model, data, qs[i])
+        return pink.solve_ik(configuration, [task], dt, solver=backend, limits=limits, safety_break=False)
+
+    return (lambda: None), one
+
+
+def time_in_rounds(
+    steps: dict[str, tuple[Callable[[], None], StepFn]], count: int, repeat: int
+) -> dict[str, np.ndarray]:
+    """Wall time [s] of every step of every controller, in ``repeat`` rounds.
+
+    In each round every controller runs over all the problems in turn (caches warm, as in a real
+    loop that runs one controller); spreading the rounds over time lets machine noise (other
+    processes, frequency changes) fall on all controllers alike, so their ratios are robust.
+    """
+    out = {name: np.empty(repeat * count) for name in steps}
     perf = time.perf_counter
-    for _ in range(repeat):
-        for q in qs:
-            t0 = perf()
-            configuration = pink.Configuration(model, data, q)
-            if i == 0:
-                target = configuration.get_transform_frame_to_world(robot.camera_frame)
-                task.set_target(target)
-            pink.solve_ik(configuration, [task], dt, solver=backend, limits=limits, safety_break=False)
-            out[i] = perf() - t0
-            i += 1
+    for r in range(repeat):
+        for name, (reset, one) in steps.items():
+            reset()
+            times = out[name]
+            base = r * count
+            for i in range(count):
+                t0 = perf()
+                one(i)
+                times[base + i] = perf() - t0
     return out
 
 
@@ -107,14 +125,13 @@ def main(argv: list[str] | None = None) -> int:
         names = [BASELINE, *names]
     qs, poses, target = record_problems(args.sequence, args.points, args.dt)
     points = marker_points(args.points)
-    times: dict[str, np.ndarray] = {}
-    for name in names:
-        time_controller(name, qs[:20], poses[:20], target, points, dt=args.dt, repeat=1)  # warm up
-        times[name] = time_controller(name, qs, poses, target, points, dt=args.dt, repeat=args.repeat)
+    steps = {name: controller_step(name, qs, poses, target, points, dt=args.dt) for name in names}
     if args.pink:
-        pink_times = time_pink(qs, dt=args.dt, repeat=args.repeat)
-        if pink_times is not None:
-            times["pink-daqp (solve_ik)"] = pink_times
+        pink = pink_step(qs, dt=args.dt)
+        if pink is not None:
+            steps["pink-daqp (solve_ik)"] = pink
+    time_in_rounds(steps, min(20, qs.shape[0]), 1)  # warm up
+    times = time_in_rounds(steps, qs.shape[0], args.repeat)
     base = float(np.median(times[BASELINE]))
     rows: list[dict[str, Any]] = []
     for name, t in times.items():

@@ -166,7 +166,7 @@ class QP(CheckedSolver):
             if verified is not None:
                 message = f"{self.backend.name}: {result.status}; answer completed and verified by the exact polish"
                 result = result._replace(ok=True)
-                x = verified
+                x = verified[0]
         if not result.ok or x is None or not usable:
             why = f"{self.backend.name} failed: {result.status}"
             if x is not None and x.shape == (problem.n,) and not np.isfinite(x).all():
@@ -184,7 +184,19 @@ class QP(CheckedSolver):
             polished = _polish(Za, dUa, problem, x, rho, self._buffers)
         status = StepStatus.OPTIMAL
         if polished is not None:
-            x = polished  # exactly inside the box by construction
+            # Exactly inside the box by construction, and its active set and task error are known.
+            x, active, objective = polished
+            self._last = x
+            self._was_active = active > 0
+            return Step(
+                dq=x,
+                status=status,
+                solve_time=time.perf_counter() - t0,
+                objective=objective,
+                active_bounds=active,
+                iterations=result.iterations,
+                message=message,
+            )
         else:
             overshoot = max(float((lb - x).max()), float((x - ub).max()), 0.0)
             if overshoot > PROJECTION_TOL:
@@ -275,55 +287,58 @@ def _regularized_least_norm(
 
 def _polish(
     Z: FloatArray, dU: FloatArray, p: QPProblem, x: FloatArray, rho: float, buffers: Buffers | None = None
-) -> FloatArray | None:
+) -> tuple[FloatArray, int, float] | None:
     """Make the backend's answer exact: primal active-set iterations warm-started from it.
 
-    Starting from ``x`` clipped into the box, with the working set of joints on (within a small
-    tolerance of) a bound, each iteration solves the free joints exactly (`_ridge`),
-    then either steps to the nearest blocking bound (adding it) or, if the point is feasible,
-    drops the bound whose multiplier has the wrong sign; it stops when the KKT conditions hold
-    (Nocedal & Wright, Numerical Optimization, §16.3). A backend that found the right active set
-    needs one iteration. Returns None if it does not converge in ``4n`` iterations.
+    Starting from ``x`` with the working set of joints on (within a small tolerance of) a bound,
+    each iteration solves the free joints exactly (`_ridge`), then either steps to the nearest
+    blocking bound (adding it) or, if the point is feasible, drops the bound whose multiplier has
+    the wrong sign; it stops when the KKT conditions hold (Nocedal & Wright, Numerical
+    Optimization, §16.3). A backend that found the right active set needs one iteration.
 
-    The bookkeeping runs on Python floats: for a handful of joints that is faster than numpy.
+    Returns ``(dq, joints on a bound, ½‖Z dq − dU‖²)``, or None if it does not converge in ``4n``
+    iterations. The bookkeeping runs on Python floats: for a handful of joints that is faster
+    than numpy.
     """
     lo = p.lb.tolist()
     hi = p.ub.tolist()
-    n = len(lo)
     xs = x.tolist()
+    n = len(xs)
     # state: +1 on the upper bound, -1 on the lower bound, 0 free.
     state = [0] * n
     for i in range(n):
-        near = 1e-5 * min(hi[i] - lo[i], 1.0) + 1e-12
-        v = min(max(xs[i], lo[i]), hi[i])
-        if v >= hi[i] - near:
-            state[i], v = 1, hi[i]
-        elif v <= lo[i] + near:
-            state[i], v = -1, lo[i]
-        xs[i] = v
+        low, high, v = lo[i], hi[i], xs[i]
+        near = 1e-5 * min(high - low, 1.0) + 1e-12
+        if v >= high - near:
+            state[i], xs[i] = 1, high
+        elif v <= low + near:
+            state[i], xs[i] = -1, low
     # Rounding in the gradient is about eps ‖Z‖ (‖Z‖ ‖x‖ + ‖dU‖): a few times that tells a
     # wrong-sign multiplier from noise, even along directions whose curvature is only ρ.
     zn2 = p.scale * n
     dun = math.sqrt(zn2 * float(dU @ dU))
     for _ in range(4 * n + 2):
         free = [i for i in range(n) if state[i] == 0]
-        fixed = [i for i in range(n) if state[i] != 0]
-        target = list(xs)
+        target = xs
         if free:
-            r = dU - Z @ np.array([0.0 if state[i] == 0 else xs[i] for i in range(n)]) if fixed else dU
-            xf = _ridge(Z[:, free] if fixed else Z, r, rho, buffers)
+            if len(free) < n:
+                r = dU - Z @ np.array([xs[i] if state[i] else 0.0 for i in range(n)])
+                xf = _ridge(Z[:, free], r, rho, buffers)
+            else:
+                xf = _ridge(Z, dU, rho, buffers)
             if xf is None:
                 return None
+            target = list(xs)
             for i, v in zip(free, xf.tolist(), strict=True):
                 target[i] = v
         # Largest feasible fraction of the step, and the bound that blocks it.
         alpha, block = 1.0, -1
         for i in free:
-            d = target[i] - xs[i]
-            if d > 0.0 and target[i] > hi[i]:
-                frac = (hi[i] - xs[i]) / d
-            elif d < 0.0 and target[i] < lo[i]:
-                frac = (lo[i] - xs[i]) / d
+            t = target[i]
+            if t > hi[i]:
+                frac = (hi[i] - xs[i]) / (t - xs[i])
+            elif t < lo[i]:
+                frac = (lo[i] - xs[i]) / (t - xs[i])
             else:
                 continue
             if frac < alpha:
@@ -331,17 +346,19 @@ def _polish(
         if block >= 0:
             a = max(alpha, 0.0)
             xs = [xs[i] + a * (target[i] - xs[i]) for i in range(n)]
-            if target[block] > xs[block]:
+            if target[block] > hi[block]:
                 state[block], xs[block] = 1, hi[block]
             else:
                 state[block], xs[block] = -1, lo[block]
             continue
         xs = target
-        if not fixed:
-            return np.array(xs)
-        # Multipliers: on an upper bound the gradient must be <= 0, on a lower bound >= 0.
         xa = np.array(xs)
-        g = (Z.T @ (Z @ xa - dU) + rho * xa).tolist()
+        res = Z @ xa - dU
+        fixed = [i for i in range(n) if state[i] != 0]
+        if not fixed:
+            return xa, 0, 0.5 * float(res @ res)
+        # Multipliers: on an upper bound the gradient must be <= 0, on a lower bound >= 0.
+        g = (Z.T @ res + rho * xa).tolist()
         gtol = 1e-15 * (zn2 * max(-min(xs), max(xs)) + dun) + 1e-300
         worst, wrong = -1, gtol
         for i in fixed:
@@ -351,7 +368,7 @@ def _polish(
         if worst < 0:
             worst = _release_test(Z, dU, rho, xs, state, [i for i in fixed if abs(g[i]) <= 1e6 * gtol])
             if worst < 0:
-                return xa
+                return xa, len(fixed), 0.5 * float(res @ res)
         state[worst] = 0
     return None
 
