@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpservo import QP, PseudoInverse, pa10, pa10_camera, simulate
-from qpservo.errors import MarkerNotFound, ShapeError
+from qpservo.errors import MarkerNotFound, RangeError, ShapeError
 from qpservo.vision import marker1_circle_centres
 from qpservo.vision.loop import VisionMeasurement
 
@@ -70,7 +70,7 @@ def test_vision_needs_the_four_circles() -> None:
     robot, camera = pa10(), pa10_camera()
     with pytest.raises(ShapeError, match="4 circle"):
         simulate(robot, camera, "fast", 3, solver=QP("daqp"), dt=0.1, measurement=VisionMeasurement(camera))
-    with pytest.raises(ShapeError, match="policy"):
+    with pytest.raises(RangeError, match="policy"):
         VisionMeasurement(camera, policy="guess")  # type: ignore[arg-type]
 
 

@@ -12,6 +12,10 @@ Importing this subpackage imports OpenCV (``cv2``); ``import qpservo`` does not.
   difference from a detection and gives the plate's pose and depths.
 * `marker1_circle_centres`, `marker1_geometry`, `marker1_texture`: the
   marker's geometry, measured from the shipped texture.
+* `aruco_texture`, `aruco_corners`, `detect_aruco`: a printable 4×4 ArUco
+  marker on the same plate, its four corners the points (no perspective bias).
+* `qpservo.vision.loop.VisionMeasurement`: render + detect as the servo
+  loop's measurement source (``marker="marker1"`` or ``"aruco"``).
 
 Conventions
 -----------
@@ -26,6 +30,7 @@ Conventions
 
 from __future__ import annotations
 
+from .aruco import ArucoDetection, aruco_corners, aruco_texture, detect_aruco
 from .detect import Detection, MarkerTracker, detect_marker1, refit_marker1
 from .marker import (
     MARKER1_PIXEL_SIZE,
@@ -52,11 +57,15 @@ __all__ = [
     "MARKER1_PIXEL_SIZE",
     "MARKER1_PLATE_SIZE",
     "MARKER1_TEXTURE_OFFSET",
+    "ArucoDetection",
     "Detection",
     "Marker1Geometry",
     "MarkerPoseEstimate",
     "MarkerTracker",
+    "aruco_corners",
+    "aruco_texture",
     "camera_from_marker",
+    "detect_aruco",
     "detect_marker1",
     "estimate_marker_pose",
     "marker1_circle_centres",

@@ -27,9 +27,10 @@ import numpy as np
 
 from .._validation import FloatArray
 from ..camera import Camera
-from ..errors import MarkerNotFound, ShapeError
+from ..errors import MarkerNotFound, RangeError, ShapeError
 from ..sim import Measurement
-from .detect import MarkerTracker, detect_marker1
+from .aruco import ArucoDetection, aruco_texture, detect_aruco
+from .detect import Detection, MarkerTracker, detect_marker1
 from .pose import estimate_marker_pose
 from .render import Background, projected_ellipse_centres, render_view
 
@@ -56,6 +57,11 @@ class VisionMeasurement:
         Passed to `render_view`.
     seed
         Seed of the renderer's noise (runs are reproducible).
+    marker
+        ``"marker1"`` (the course's colour marker: track `marker1_circle_centres`) or ``"aruco"``
+        (a printable 4×4 ArUco marker on the same plate: track `qpservo.vision.aruco.aruco_corners`).
+    aruco_id
+        The ArUco marker's id (with ``marker="aruco"``).
     """
 
     def __init__(
@@ -69,9 +75,16 @@ class VisionMeasurement:
         blur_sigma: float = 0.0,
         noise_std: float = 0.0,
         seed: int = 0,
+        marker: Literal["marker1", "aruco"] = "marker1",
+        aruco_id: int = 0,
     ) -> None:
         if policy not in ("hold", "predict"):
-            raise ShapeError(f'policy: expected "hold" or "predict", got {policy!r}')
+            raise RangeError(f'policy: expected "hold" or "predict", got {policy!r}')
+        if marker not in ("marker1", "aruco"):
+            raise RangeError(f'marker: expected "marker1" or "aruco", got {marker!r}')
+        self.marker = marker
+        self.aruco_id = aruco_id
+        self._texture = aruco_texture(aruco_id) if marker == "aruco" else None
         self.camera = camera
         self.policy: Policy = policy
         self.tracking = tracking
@@ -86,7 +99,7 @@ class VisionMeasurement:
 
     def reset(self) -> None:
         """Start a new run: fresh tracker, noise generator and history."""
-        self._tracker = MarkerTracker() if self.tracking else None
+        self._tracker = MarkerTracker() if self.tracking and self.marker == "marker1" else None
         self._rng = np.random.default_rng(self.seed)
         self._last: FloatArray | None = None
         self._velocity: FloatArray | None = None
@@ -97,10 +110,12 @@ class VisionMeasurement:
     def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
         """Render the view, detect the four circle centres; ``points`` must be the 4 circles."""
         if points.shape[0] != 4:
-            raise ShapeError(
-                f"points: the vision loop measures Marker1's 4 circle centres; track points=4 "
-                f"(or marker1_circle_centres()), got {points.shape[0]} points"
+            what = (
+                "the ArUco marker's 4 corners (aruco_corners())"
+                if self.marker == "aruco"
+                else ("Marker1's 4 circle centres (marker1_circle_centres())")
             )
+            raise ShapeError(f"points: the vision loop measures {what}; got {points.shape[0]} points")
         image = render_view(
             self.camera,
             camera_pose,
@@ -110,12 +125,17 @@ class VisionMeasurement:
             noise_std=self.noise_std,
             rng=self._rng,
             out=self._frame,
+            texture=self._texture,
         )
         self._frame = image
-        truth = projected_ellipse_centres(self.camera, camera_pose, marker_pose)
         t0 = time.perf_counter()
         try:
-            det = self._tracker.update(image) if self._tracker is not None else detect_marker1(image)
+            if self.marker == "aruco":
+                det: Detection | ArucoDetection = detect_aruco(image, marker_id=self.aruco_id)
+            elif self._tracker is not None:
+                det = self._tracker.update(image)
+            else:
+                det = detect_marker1(image)
         except MarkerNotFound as exc:
             elapsed = time.perf_counter() - t0
             self.detection_times.append(elapsed)
@@ -128,9 +148,18 @@ class VisionMeasurement:
             return Measurement(None, None, elapsed=elapsed, reason=str(exc))
         centres = np.array(det.centres, dtype=float)
         depths = None
-        if self.estimate_depth:
+        if self.estimate_depth and self.marker == "marker1":
             depths = np.asarray(estimate_marker_pose(self.camera, centres).depths, dtype=float)
         elapsed = time.perf_counter() - t0
+        if self.marker == "aruco":
+            # Corners of a square have no perspective bias: the truth is their projection.
+            world = points @ marker_pose[:3, :3].T + marker_pose[:3, 3]
+            pc = (world - camera_pose[:3, 3]) @ camera_pose[:3, :3]
+            truth = self.camera.project(pc)[0] if (pc[:, 2] > 0).all() else None
+            if depths is None and self.estimate_depth and truth is not None:
+                depths = pc[:, 2].copy()
+        else:
+            truth = projected_ellipse_centres(self.camera, camera_pose, marker_pose)
         self.detection_times.append(elapsed)
         if self._last is not None:
             self._velocity = centres - self._last

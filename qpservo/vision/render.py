@@ -257,8 +257,9 @@ def render_view(
     noise_std: float = 0.0,
     rng: np.random.Generator | int | None = None,
     out: NDArray[np.uint8] | None = None,
+    texture: NDArray[np.uint8] | None = None,
 ) -> NDArray[np.uint8]:
-    """Render what the camera sees of the Marker1 plate.
+    """Render what the camera sees of the Marker1 plate (or another texture on the same plate).
 
     Parameters
     ----------
@@ -283,6 +284,10 @@ def render_view(
     out
         A ``(height, width, 3)`` uint8 array to render into (saves allocating a
         frame in a loop); may be the ``background`` image itself.
+    texture
+        A ``(250, 250, 3)`` uint8 BGR texture printed on the 0.25 m plate instead of Marker1
+        (same placement: 1 px = 1 mm, on the MarkerTexture frame), e.g.
+        `qpservo.vision.aruco.aruco_texture`.
 
     Returns
     -------
@@ -308,8 +313,14 @@ def render_view(
     noise = as_finite_float(noise_std, "noise_std", units="grey levels")
     if sigma < 0.0 or noise < 0.0:
         raise ShapeError(f"blur_sigma, noise_std: expected values >= 0, got {sigma}, {noise}")
+    if texture is not None and (
+        not isinstance(texture, np.ndarray) or texture.dtype != np.uint8 or texture.shape != (250, 250, 3)
+    ):
+        raise ShapeError(
+            f"texture: expected a (250, 250, 3) uint8 BGR image, got {getattr(texture, 'shape', type(texture))}"
+        )
     image = _fill_background(camera, background, out)
-    _draw_plate(camera, Tcm, image)
+    _draw_plate(camera, Tcm, image, marker1_texture() if texture is None else texture)
     if sigma > 0.0:
         cv2.GaussianBlur(image, (0, 0), sigma, dst=image, sigmaY=sigma, borderType=cv2.BORDER_REPLICATE)
     if noise > 0.0:
@@ -331,7 +342,7 @@ def _noise_bank(n: int) -> NDArray[np.float32]:
     return bank
 
 
-def _draw_plate(camera: Camera, Tcm: FloatArray, out: NDArray[np.uint8]) -> None:
+def _draw_plate(camera: Camera, Tcm: FloatArray, out: NDArray[np.uint8], texture: NDArray[np.uint8]) -> None:
     """Composite the textured face onto ``out`` in place."""
     R = Tcm[:3, :3]
     normal = R[:, 2]
@@ -361,7 +372,7 @@ def _draw_plate(camera: Camera, Tcm: FloatArray, out: NDArray[np.uint8]) -> None
     crop = out[y0:y1, x0:x1]
     target = crop.copy() if clipped else crop
     warped = cv2.warpPerspective(
-        marker1_texture(),
+        texture,
         M,
         (x1 - x0, y1 - y0),
         dst=target,

@@ -1,0 +1,158 @@
+"""A printable second marker: a 4×4 ArUco marker (OpenCV's ``cv2.aruco``), its four corners the points.
+
+The ArUco marker sits centred on the same 0.25 m plate as Marker1 (1 px = 1 mm, the MarkerTexture
+frame, 5.1 mm above the Marker frame), on a white quiet zone, so `render_view` draws it with
+``texture=aruco_texture(...)`` and the servo loop tracks ``points=aruco_corners(...)``. Unlike the
+centres of circles, corners of a square have no perspective bias: a detected corner is where the
+camera model projects it.
+
+Corner order is OpenCV's: the marker image's top-left, top-right, bottom-right, bottom-left
+(clockwise in an image of the printed face).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from .._validation import FloatArray
+from ..errors import MarkerNotFound, RangeError, ShapeError
+from .marker import texture_to_marker
+
+__all__ = ["ARUCO_DICTIONARY", "ArucoDetection", "aruco_corners", "aruco_texture", "detect_aruco"]
+
+#: The default dictionary: 4×4 bits, 50 markers.
+ARUCO_DICTIONARY = "DICT_4X4_50"
+
+_PLATE_PX = 250
+
+
+def _dictionary(name: str) -> cv2.aruco.Dictionary:
+    code = getattr(cv2.aruco, name, None)
+    if not isinstance(code, int) or not name.startswith("DICT_"):
+        raise RangeError(
+            f"dictionary: expected an OpenCV ArUco dictionary name such as {ARUCO_DICTIONARY!r}, got {name!r}"
+        )
+    return cv2.aruco.getPredefinedDictionary(code)
+
+
+def _check_side(side_px: int) -> int:
+    if int(side_px) != side_px or not 24 <= side_px <= 230:
+        raise RangeError(f"side_px: expected a whole number of texture pixels (mm) in [24, 230], got {side_px!r}")
+    return int(side_px)
+
+
+@lru_cache(maxsize=16)
+def _texture(marker_id: int, dictionary: str, side_px: int) -> NDArray[np.uint8]:
+    d = _dictionary(dictionary)
+    if not 0 <= marker_id < d.bytesList.shape[0]:
+        raise RangeError(f"marker_id: expected 0..{d.bytesList.shape[0] - 1} for {dictionary}, got {marker_id}")
+    code = cv2.aruco.generateImageMarker(d, marker_id, side_px)
+    tex = np.full((_PLATE_PX, _PLATE_PX, 3), 255, dtype=np.uint8)
+    start = (_PLATE_PX - side_px) // 2
+    tex[start : start + side_px, start : start + side_px] = code[:, :, None]
+    tex.setflags(write=False)
+    return tex
+
+
+def aruco_texture(marker_id: int = 0, *, dictionary: str = ARUCO_DICTIONARY, side_px: int = 100) -> NDArray[np.uint8]:
+    """The ``(250, 250, 3)`` uint8 BGR plate texture: a white plate with the ArUco marker centred.
+
+    Parameters
+    ----------
+    marker_id
+        The marker's id in the dictionary.
+    dictionary
+        An OpenCV dictionary name (``"DICT_4X4_50"``, ...).
+    side_px
+        The marker's side in texture pixels, i.e. millimetres on the plate (default 100 mm).
+    """
+    return _texture(int(marker_id), dictionary, _check_side(side_px))
+
+
+def aruco_corners(*, side_px: int = 100) -> FloatArray:
+    """The marker's four outer corners in the Marker frame [m], ``(4, 3)``, in OpenCV's order.
+
+    The corners are the outer edges of the marker's black border (texture coordinates at pixel
+    edges, ``start - 0.5`` and ``start + side - 0.5``).
+    """
+    side = _check_side(side_px)
+    start = (_PLATE_PX - side) // 2
+    a, b = start - 0.5, start + side - 0.5
+    return texture_to_marker(np.array([[a, a], [b, a], [b, b], [a, b]]))
+
+
+@dataclass(frozen=True)
+class ArucoDetection:
+    """One ArUco marker found in an image.
+
+    Attributes
+    ----------
+    centres
+        ``(4, 2)`` corners [px], in OpenCV's order (named ``centres`` like `Detection`'s so the
+        servo loop treats both markers alike).
+    marker_id
+        The decoded id.
+    elapsed
+        Detection time [s].
+    """
+
+    centres: FloatArray
+    marker_id: int
+    elapsed: float
+
+
+@lru_cache(maxsize=4)
+def _detector(dictionary: str) -> cv2.aruco.ArucoDetector:
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    params.cornerRefinementWinSize = 4
+    params.cornerRefinementMinAccuracy = 0.01
+    params.cornerRefinementMaxIterations = 50
+    return cv2.aruco.ArucoDetector(_dictionary(dictionary), params)
+
+
+def detect_aruco(
+    image: NDArray[np.uint8], *, marker_id: int | None = 0, dictionary: str = ARUCO_DICTIONARY
+) -> ArucoDetection:
+    """Find one ArUco marker's four corners with sub-pixel accuracy.
+
+    Parameters
+    ----------
+    image
+        ``(H, W, 3)`` uint8 BGR or ``(H, W)`` grey image.
+    marker_id
+        The id to look for (None: accept a single marker of any id).
+    dictionary
+        An OpenCV dictionary name.
+
+    Raises
+    ------
+    MarkerNotFound
+        If no marker (of that id) is found, or several are and ``marker_id`` is None.
+    """
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
+        raise ShapeError(f"image: expected an (H, W, 3) or (H, W) uint8 array, got {getattr(image, 'shape', image)}")
+    t0 = time.perf_counter()
+    grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    corners, ids, _ = _detector(dictionary).detectMarkers(grey)
+    elapsed = time.perf_counter() - t0
+    if ids is None or len(ids) == 0:
+        raise MarkerNotFound(f"no {dictionary} ArUco marker in the image")
+    found = [int(i) for i in ids.ravel()]
+    if marker_id is None:
+        if len(found) != 1:
+            raise MarkerNotFound(f"several ArUco markers {found}; give marker_id")
+        k = 0
+    else:
+        if marker_id not in found:
+            raise MarkerNotFound(f"ArUco marker {marker_id} not in the image (found {found})")
+        if found.count(marker_id) > 1:
+            raise MarkerNotFound(f"ArUco marker {marker_id} appears {found.count(marker_id)} times: ambiguous")
+        k = found.index(marker_id)
+    return ArucoDetection(np.asarray(corners[k], dtype=np.float64).reshape(4, 2), found[k], elapsed)
