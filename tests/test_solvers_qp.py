@@ -643,3 +643,32 @@ def test_polish_checks_multipliers_when_a_bound_is_infinite() -> None:
     solver.backend = FakeBackend(answer)
     step = solver.solve(Z, dU, Bounds(lb, ub))
     np.testing.assert_allclose(step.dq, reference, atol=DQ_TOL)
+
+
+def test_unbounded_qp_step_is_the_least_norm_step_up_to_the_stated_shrink(robot: Robot) -> None:
+    """With no bound active the QP answer is the pseudo-inverse step shrunk by ρ/(σ² + ρ) at most.
+
+    The 2016 three-point task near Home (cond(Z) ≈ 3600 at Home, σ_min ≈ 1 px/rad, much smaller at
+    some nearby configurations) with errors in every direction, the weak ones included; at Home the
+    difference is below 1e-6 relative.
+    """
+    from qpservo.sequences import MARKER_START, marker_points
+
+    camera = pa10_camera()
+    rng = np.random.default_rng(11)
+    solver = QP("daqp")
+    world = marker_points(3) @ MARKER_START[:3, :3].T + MARKER_START[:3, 3]
+    box = Bounds(np.full(N_JOINTS, -1e6), np.full(N_JOINTS, 1e6))
+    for k in range(100):
+        q = robot.home + (rng.normal(size=N_JOINTS) * 0.05 if k else 0.0)
+        Z = image_task(robot, camera, q, world, depth=0.5).Z
+        dU = rng.normal(size=6) * 20.0
+        reference = np.linalg.pinv(Z) @ dU
+        step = solver.solve(Z, dU, box)
+        assert step.iterations == 0 and step.active_bounds == 0
+        rel = float(np.linalg.norm(step.dq - reference) / np.linalg.norm(reference))
+        sigma_min = float(np.linalg.svd(Z, compute_uv=False)[-1])
+        rho = regularization_weight(Z, solver.regularization)
+        assert rel <= rho / sigma_min**2 + 1e-9, (k, rel, sigma_min)
+        if k == 0:
+            assert rel <= 1e-6

@@ -2,9 +2,11 @@
 
     minimise ½‖Z dq − dU‖² + ½ρ‖dq‖²   subject to  lb <= dq <= ub   (and any ``G dq <= h``)
 
-ρ is ``regularization`` times the mean diagonal of ``ZᵀZ`` (1e-12 by default): small enough that
-with no bound active the answer, ``Zᵀ(ZZᵀ + ρI)⁻¹dU``, is the least-norm pseudo-inverse step to far
-better than 1e-6 relative (it is shrunk by ``ρ/(σ_i² + ρ)`` along each singular direction of ``Z``).
+ρ is ``regularization`` times the mean diagonal of ``ZᵀZ`` (1e-13 by default): small enough that
+with no bound active the answer, ``Zᵀ(ZZᵀ + ρI)⁻¹dU``, is the least-norm pseudo-inverse step to
+within ``ρ/σ_min²`` relative (it is shrunk by ``ρ/(σ_i² + ρ)`` along each singular direction of
+``Z``): about 3e-7 along the weakest direction of the PA10's three-point task at Home, more near
+configurations where ``Z`` is close to singular and the pseudo-inverse step itself blows up.
 
 Numerics
 --------
@@ -90,7 +92,7 @@ class QP(CheckedSolver):
         self,
         backend: str = "daqp",
         *,
-        regularization: float = 1e-12,
+        regularization: float = 1e-13,
         solver_regularization: float = 1e-9,
         tolerance: float = 1e-10,
         terms: Sequence[QuadraticTerm] = (),
