@@ -9,6 +9,7 @@ motion estimate (feed-forward) plug in through small protocols.
 
 from __future__ import annotations
 
+import gc
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -237,57 +238,66 @@ def simulate(
     active = np.zeros(K, dtype=np.int64)
     lost = np.zeros(K, dtype=bool)
     recent_tails: deque[float] = deque(maxlen=20)
-    for k in range(K):
-        t0 = time.perf_counter()
-        R, t, J = robot.camera_kinematics(q)
-        T[:3, :3], T[:3, 3] = R, t
-        tm = time.perf_counter()
-        m = source.measure(T, poses[k], pts)
-        # The source's own wall time (a simulated camera renders here) is replaced by the time it
-        # reports for the measurement itself (detection), so tau counts what a real loop would.
-        t0 += time.perf_counter() - tm
-        q_log[k] = q
-        if m.pixels is None:
-            lost[k] = True
-            status[k] = "lost"
-            tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
-            continue
-        uv = m.pixels
-        pixels_log[k] = uv
-        if m.predicted:
-            lost[k] = True
-        else:
-            seen = uv if m.truth is None else m.truth
-            diff = target - seen
-            errors[k] = np.hypot(diff[:, 0], diff[:, 1])
-        if fixed_depth is None and m.depths is None:
-            raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
-        ff = None if feedforward is None else feedforward.predict(k, uv)
-        if measured_tau:
-            # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of
-            # a step (solve and bookkeeping; 1 ms before the first) so the step's actual time does
-            # not exceed the estimate.
-            so_far = time.perf_counter() - t0 + m.elapsed
-            tau_est = so_far + 1.5 * max(recent_tails, default=1e-3)
-            if tau_est >= d:
-                status[k] = "overrun"
-                tau_log[k] = tau_est
+    # With tau measured, a garbage collection inside a step would land in that step's time: pause
+    # the collector for the run (reference counting still frees everything the loop drops).
+    paused = measured_tau and gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        for k in range(K):
+            t0 = time.perf_counter()
+            R, t, J = robot.camera_kinematics(q)
+            T[:3, :3], T[:3, 3] = R, t
+            tm = time.perf_counter()
+            m = source.measure(T, poses[k], pts)
+            # The source's own wall time (a simulated camera renders here) is replaced by the time it
+            # reports for the measurement itself (detection), so tau counts what a real loop would.
+            t0 += time.perf_counter() - tm
+            q_log[k] = q
+            if m.pixels is None:
+                lost[k] = True
+                status[k] = "lost"
+                tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
                 continue
-        else:
-            tau_est = tau_model
-        out = servo.step(q, uv, dt=d, tau=tau_est, depths=m.depths, jacobian=J, feedforward=ff)
-        step = out.step
-        q = q + step.dq
-        q_log[k] = q
-        dq_log[k] = step.dq
-        solve_log[k] = step.solve_time
-        status[k] = "predicted" if m.predicted else step.status.value
-        active[k] = step.active_bounds
-        if measured_tau:
-            tau_log[k] = time.perf_counter() - t0 + m.elapsed
-            recent_tails.append(tau_log[k] - so_far)
-        else:
-            tau_log[k] = tau_model
+            uv = m.pixels
+            pixels_log[k] = uv
+            if m.predicted:
+                lost[k] = True
+            else:
+                seen = uv if m.truth is None else m.truth
+                diff = target - seen
+                errors[k] = np.hypot(diff[:, 0], diff[:, 1])
+            if fixed_depth is None and m.depths is None:
+                raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
+            ff = None if feedforward is None else feedforward.predict(k, uv)
+            if measured_tau:
+                # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of
+                # a step (solve and bookkeeping; 1 ms before the first) so the step's actual time does
+                # not exceed the estimate.
+                so_far = time.perf_counter() - t0 + m.elapsed
+                tau_est = so_far + 1.5 * max(recent_tails, default=1e-3)
+                if tau_est >= d:
+                    status[k] = "overrun"
+                    tau_log[k] = tau_est
+                    continue
+            else:
+                tau_est = tau_model
+            out = servo.step(q, uv, dt=d, tau=tau_est, depths=m.depths, jacobian=J, feedforward=ff)
+            step = out.step
+            q = q + step.dq
+            q_log[k] = q
+            dq_log[k] = step.dq
+            solve_log[k] = step.solve_time
+            status[k] = "predicted" if m.predicted else step.status.value
+            active[k] = step.active_bounds
+            if measured_tau:
+                tau_log[k] = time.perf_counter() - t0 + m.elapsed
+                recent_tails.append(tau_log[k] - so_far)
+            else:
+                tau_log[k] = tau_model
+    finally:
+        if paused:
+            gc.enable()
 
     tool = np.empty((K, 6))
     for k in range(K):
