@@ -13,6 +13,7 @@ pink's ``solve_ik`` on a comparable differential-IK step with the same backend a
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import time
 from collections.abc import Callable
@@ -117,6 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=5, help="passes over the recorded problems (default 5)")
     parser.add_argument("--controllers", default=None, help="comma list (default: all known)")
     parser.add_argument("--pink", action="store_true", help="also time pink's solve_ik (needs the bench extra)")
+    parser.add_argument(
+        "--gc",
+        choices=("on", "freeze"),
+        default="on",
+        help="Python's garbage collector as is (on, default) or frozen after setup (freeze), as a real-time loop would",
+    )
     parser.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
     parser.add_argument("--markdown", type=Path, default=None, help="write the table as Markdown here")
     args = parser.parse_args(argv)
@@ -131,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
         if pink is not None:
             steps["pink-daqp (solve_ik)"] = pink
     time_in_rounds(steps, min(20, qs.shape[0]), 1)  # warm up
+    if args.gc == "freeze":
+        gc.collect()
+        gc.freeze()
     times = time_in_rounds(steps, qs.shape[0], args.repeat)
     base = float(np.median(times[BASELINE]))
     rows: list[dict[str, Any]] = []
@@ -148,7 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     env = environment()
     lines = [
         f"One whole control step (kinematics, camera Jacobian, Z, bounds, solve), {args.points} points, "
-        f"{args.sequence} sequence, ΔT = {args.dt * 1000:g} ms, {qs.shape[0]} recorded problems × {args.repeat}; "
+        f"{args.sequence} sequence, ΔT = {args.dt * 1000:g} ms, {qs.shape[0]} recorded problems × {args.repeat}, "
+        f"garbage collector {args.gc}; "
         f"qpservo {env['qpservo']}, commit {env['commit']}, Python {env['python']}, "
         f"{env['machine']['platform']}, {env['machine']['cpus']} CPUs.",
         "",
