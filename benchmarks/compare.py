@@ -186,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--controllers",
         type=_csv_list(str, [*known, "pinv-none"]),
         default=tuple(known),
-        help=f"comma list of controllers (default: all: {','.join(known)})",
+        help=f"comma list of controllers (default: all: {','.join(known)}; also pinv-none, the unsaturated step)",
     )
     p.add_argument(
         "--tau",
@@ -209,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=Path, default=None, help="write records.csv, summary.md and figures to this folder")
     p.add_argument(
-        "--json", type=Path, default=None, help="write the records as a JSON list here (and PATH.meta.json beside it)"
+        "--json", type=Path, default=None, help="write the records as a JSON list here (and NAME.meta.json beside it)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -339,8 +339,13 @@ def write_outputs(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     cells = make_cells(args)
+    if isinstance(args.tau, float):
+        short = sorted({c.dt for c in cells if c.dt <= args.tau})
+        if short:
+            parser.error(f"argument --tau: {args.tau} s leaves no time for motion at --dt {short} (need tau < dt)")
     t0 = time.perf_counter()
     records = run_cells(cells, workers=args.workers, scheduler=args.scheduler, quiet=args.quiet)
     wall = time.perf_counter() - t0

@@ -127,6 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
     parser.add_argument("--markdown", type=Path, default=None, help="write the table as Markdown here")
     args = parser.parse_args(argv)
+    if not (np.isfinite(args.dt) and args.dt > 0):
+        parser.error(f"argument --dt: expected a control period > 0 s, got {args.dt}")
+    if args.points not in (1, 3, 4):
+        parser.error(f"argument --points: expected 1, 3 or 4, got {args.points}")
+    if args.repeat < 1:
+        parser.error(f"argument --repeat: expected at least 1, got {args.repeat}")
     names = args.controllers.split(",") if args.controllers else controller_names()
     if BASELINE not in names:
         names = [BASELINE, *names]

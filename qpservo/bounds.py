@@ -53,6 +53,16 @@ class Bounds:
         for name, arr in (("lb", lb), ("ub", ub), ("velocity_lb", vlb), ("velocity_ub", vub)):
             if np.isnan(arr).any():
                 raise BoundsError(f"{name}: expected numbers [rad], got NaN in {arr.tolist()}")
+        for name, arr, bad_inf in (
+            ("lb", lb, np.inf),
+            ("ub", ub, -np.inf),
+            ("velocity_lb", vlb, np.inf),
+            ("velocity_ub", vub, -np.inf),
+        ):
+            if (arr == bad_inf).any():
+                raise BoundsError(
+                    f"{name}: expected a finite bound or {-bad_inf:+} [rad], got {bad_inf:+} (no step satisfies it)"
+                )
         for lo_name, lo, hi_name, hi in (("lb", lb, "ub", ub), ("velocity_lb", vlb, "velocity_ub", vub)):
             bad = np.flatnonzero(lo > hi)
             if bad.size:
@@ -61,7 +71,8 @@ class Bounds:
                     f"joints {bad.tolist()} have {lo_name} = {lo[bad].tolist()} > {hi_name} = {hi[bad].tolist()}"
                 )
         for name, arr in (("lb", lb), ("ub", ub), ("velocity_lb", vlb), ("velocity_ub", vub)):
-            object.__setattr__(self, name, arr)
+            # A copy: the caller's arrays stay theirs, and changing them does not change the box.
+            object.__setattr__(self, name, np.array(arr, dtype=np.float64))
 
     @property
     def n(self) -> int:

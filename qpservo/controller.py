@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, vector_fast
 from .bounds import Bounds, _bounds_unchecked, motion_time
 from .camera import Camera, _interaction
-from .errors import DepthError, NonFiniteError, RangeError
+from .errors import DepthError, NonFiniteError, RangeError, ShapeError
 from .robot import Robot
 from .solvers.base import Step, StepSolver
 from .task import Depth
@@ -63,6 +63,11 @@ class ImageServo:
     depth
         Depth used in the interaction matrix: a number [m], or ``"true"`` to use the depths given
         to `step` each period.
+
+    Notes
+    -----
+    The robot's limits and the camera's intrinsics are read once, here: build a new servo after
+    changing them.
     """
 
     def __init__(
@@ -79,6 +84,10 @@ class ImageServo:
         self.camera = camera
         self.solver = solver
         self.target = as_float_array(target, "target", (None, 2), units="[px]").copy()
+        if self.target.shape[0] == 0:
+            raise ShapeError("target: expected at least one point, shape (N, 2) [px] with N >= 1")
+        if not callable(getattr(solver, "solve", None)):
+            raise ShapeError(f"solver: expected a step solver with a solve(Z, dU, bounds) method, got {solver!r}")
         self.gain = as_finite_float(gain, "gain")
         if self.gain <= 0.0:
             raise RangeError(f"gain: expected a gain > 0, got {self.gain}")
@@ -186,7 +195,7 @@ class ImageServo:
             dU = self.gain * dU
         fx, fy, cx, cy = self._intrinsics
         Z = _interaction(fx, fy, cx, cy, uv, z) @ J
-        if fast and not math.isfinite(float(dU @ dU) + float(Z.ravel() @ Z.ravel()) + float(qa @ qa)):
+        if not math.isfinite(float(dU @ dU) + float(Z.ravel() @ Z.ravel()) + float(qa @ qa)):
             # Something was NaN or inf: let the full checks name it.
             robot.check_q(q)
             matrix_fast(pixels, "pixels", self._n, 2, units="[px]")

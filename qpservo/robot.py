@@ -44,13 +44,13 @@ class JointLimits:
     def __post_init__(self) -> None:
         n = np.asarray(self.q_min).shape[0] if np.ndim(self.q_min) == 1 else -1
         for name in ("q_min", "q_max", "v_max", "a_max"):
-            arr = as_float_array(getattr(self, name), name, (n,), units="[rad, rad/s, rad/s²]", finite=False)
+            arr = np.array(as_float_array(getattr(self, name), name, (n,), units="[rad, rad/s, rad/s²]", finite=False))
             if np.isnan(arr).any():
                 raise ShapeError(f"{name}: expected numbers, got NaN in {arr.tolist()}")
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
         if (self.q_min > self.q_max).any():
-            raise ShapeError(
+            raise RangeError(
                 f"q_min, q_max: expected q_min <= q_max, got {self.q_min.tolist()} and {self.q_max.tolist()}"
             )
         if (self.v_max <= 0).any() or not np.isfinite(self.v_max).all():
@@ -134,6 +134,7 @@ class Robot:
         home_arr.flags.writeable = False
         self.home = home_arr
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
+        self.check_within_limits(home_arr, name="home")
 
     @classmethod
     def from_urdf(

@@ -23,7 +23,7 @@ from ._validation import FloatArray, as_finite_float, as_float_array
 from .bounds import motion_time
 from .camera import Camera
 from .controller import ImageServo
-from .errors import RangeError, ShapeError, TimingError
+from .errors import DepthError, RangeError, ShapeError, TimingError
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
 from .solvers.base import StepSolver
@@ -197,6 +197,8 @@ def simulate(
     """
     poses, seq_name = _resolve_sequence(sequence)
     if max_steps is not None:
+        if int(max_steps) != max_steps or max_steps < 1:
+            raise RangeError(f"max_steps: expected a whole number of steps >= 1, got {max_steps!r}")
         poses = poses[: int(max_steps)]
     pts = marker_points(points)
     n_pts = pts.shape[0]
@@ -268,7 +270,7 @@ def simulate(
                 diff = target - seen
                 errors[k] = np.hypot(diff[:, 0], diff[:, 1])
             if fixed_depth is None and m.depths is None:
-                raise ShapeError('depth: "true" needs a measurement source that reports depths; give a number [m]')
+                raise DepthError('depth: "true" needs a measurement source that reports depths; give a number [m]')
             ff = None if feedforward is None else feedforward.predict(k, uv)
             if measured_tau:
                 # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of
@@ -319,7 +321,7 @@ def simulate(
         t=np.arange(K, dtype=np.float64) * d,
         q=q_log,
         dq=dq_log,
-        joint_velocity=dq_log / span[:, None],
+        joint_velocity=np.divide(dq_log, span[:, None], out=np.zeros_like(dq_log), where=span[:, None] > 0.0),
         tool_pose=tool,
         errors=errors,
         pixels=pixels_log,

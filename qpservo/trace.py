@@ -112,10 +112,19 @@ class Trace:
         return out
 
     @property
+    def held(self) -> np.ndarray:
+        """``(K,)`` bool: the robot held still (marker lost, or the step's time overran ``dt``)."""
+        return np.asarray(self.lost | (self.status == "overrun"))
+
+    @property
     def velocity_violation(self) -> np.ndarray:
-        """``(K,)`` bool: some joint moved faster than its limit, ``|dq_i| > v_max,i (dt − tau_k) + 1e-9``."""
-        span = (self.dt - self.tau)[:, None]
-        return np.asarray((np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1))
+        """``(K,)`` bool: some joint moved faster than its limit, ``|dq_i| > v_max,i (dt − tau_k) + 1e-9``.
+
+        Steps where the robot held still (`held`) do not count.
+        """
+        span = np.maximum(self.dt - self.tau, 0.0)[:, None]
+        moved = ~self.held
+        return np.asarray(moved & (np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1))
 
     @property
     def position_violation(self) -> np.ndarray:
@@ -132,8 +141,7 @@ class Trace:
         """
         e = self.step_error
         ok = ~np.isnan(e)
-        solved = ~self.lost
-        st = self.solve_time[solved] * 1e6
+        st = self.solve_time[~self.held] * 1e6
         after = e[1:][ok[1:]]
         return {
             "steps": self.steps,

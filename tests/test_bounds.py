@@ -163,3 +163,19 @@ def test_bounds_with_mismatched_shapes_is_rejected() -> None:
         Bounds(lb=[[-0.1, -0.1]], ub=[0.1, 0.1])
     with pytest.raises(ShapeError, match="velocity_ub"):
         Bounds(lb=[-0.1], ub=[0.1], velocity_ub=[0.2, 0.2])
+
+
+def test_an_infinite_bound_on_the_wrong_side_is_refused() -> None:
+    with pytest.raises(BoundsError, match="lb"):
+        Bounds([np.inf], [np.inf])
+    with pytest.raises(BoundsError, match="ub"):
+        Bounds([-np.inf], [-np.inf])
+    b = Bounds([-np.inf], [np.inf])  # unbounded is fine
+    assert b.contains([1e300])
+
+
+def test_bounds_copy_their_arrays() -> None:
+    lb, ub = -np.ones(3), np.ones(3)
+    b = Bounds(lb, ub)
+    lb[0] = 5.0
+    assert b.lb[0] == -1.0

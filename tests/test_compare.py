@@ -118,3 +118,15 @@ def test_cells_run_on_a_dask_cluster() -> None:
     assert [r["controller"] for r in records] == ["pinv-scale", "qp-daqp"]
     local = run_cell(cells[1])
     assert records[1]["max_error_px"] == local["max_error_px"]
+
+
+def test_tau_longer_than_a_period_is_a_flag_error() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "benchmarks.compare", "--dt", "0.005,0.05", "--tau", "0.01"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert "--tau" in proc.stderr

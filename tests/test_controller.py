@@ -7,7 +7,7 @@ import pytest
 
 from qpservo.bounds import joint_step_bounds
 from qpservo.controller import ImageServo
-from qpservo.errors import DepthError, RangeError, ShapeError, TimingError
+from qpservo.errors import DepthError, NonFiniteError, RangeError, ShapeError, TimingError
 from qpservo.models import pa10, pa10_camera
 from qpservo.sequences import MARKER_START, marker_points
 from qpservo.solvers import QP, PseudoInverse
@@ -70,3 +70,20 @@ def test_bad_inputs() -> None:
         ImageServo(robot, camera, QP("daqp"), target=pixels, depth=0.0)
     with pytest.raises(RangeError, match="gain"):
         ImageServo(robot, camera, QP("daqp"), target=pixels, gain=-1.0)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # numpy's overflow warnings come before our error
+def test_lists_and_overflowing_inputs_get_named_errors() -> None:
+    robot, camera = pa10(), pa10_camera()
+    pixels = _start_pixels()
+    servo = ImageServo(robot, camera, QP("daqp"), target=pixels)
+    out = servo.step(robot.home.tolist(), pixels.tolist(), dt=0.01)  # lists are fine
+    assert out.bounds.contains(out.step.dq)
+    with pytest.raises(NonFiniteError):
+        servo.step(robot.home.tolist(), [[1e200, 1e200]] * 3, dt=0.01)
+    with pytest.raises(NonFiniteError):
+        servo.step(robot.home, np.full((3, 2), 1e200), dt=0.01)
+    with pytest.raises(ShapeError, match="target"):
+        ImageServo(robot, camera, QP("daqp"), target=np.zeros((0, 2)))
+    with pytest.raises(ShapeError, match="solver"):
+        ImageServo(robot, camera, None, target=pixels)  # type: ignore[arg-type]

@@ -186,7 +186,7 @@ def test_home_and_limits_are_read_only(robot: Robot) -> None:
 
 def test_joint_limits_validation() -> None:
     ones = np.ones(2)
-    with pytest.raises(ShapeError, match="q_min, q_max"):
+    with pytest.raises(RangeError, match="q_min, q_max"):
         JointLimits(q_min=ones, q_max=-ones, v_max=ones, a_max=ones)
     with pytest.raises(RangeError, match="v_max"):
         JointLimits(q_min=-ones, q_max=ones, v_max=np.array([1.0, 0.0]), a_max=ones)

@@ -178,3 +178,17 @@ def test_bad_inputs(robot: Robot, camera: Camera) -> None:
     away[1, 3] += 5.0  # behind the camera
     with pytest.raises(ShapeError, match="not visible"):
         simulate(robot, camera, "fast", 1, solver=QP("daqp"), dt=0.05, marker_start=away)
+
+
+def test_overrun_steps_hold_still_and_are_not_violations(robot: Robot, camera: Camera) -> None:
+    tr = simulate(robot, camera, "slow", 3, solver=QP("daqp"), dt=1e-5, tau="measured", max_steps=10)
+    assert (tr.status == "overrun").all()
+    np.testing.assert_array_equal(tr.dq, 0.0)
+    np.testing.assert_array_equal(tr.joint_velocity, 0.0)
+    assert tr.summary()["velocity_violations"] == 0
+
+
+def test_max_steps_must_be_positive(robot: Robot, camera: Camera) -> None:
+    for bad in (0, -5, 2.5):
+        with pytest.raises(RangeError, match="max_steps"):
+            simulate(robot, camera, "fast", 1, solver=QP("daqp"), dt=0.05, max_steps=bad)  # type: ignore[arg-type]

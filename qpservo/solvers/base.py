@@ -118,6 +118,8 @@ def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArr
     ``bounds`` does not match ``Z``'s columns.
     """
     Za = matrix_fast(Z, "Z", None, None, units="[px/rad]")
+    if Za.shape[0] == 0 or Za.shape[1] == 0:
+        raise ShapeError(f"Z: expected at least one row and one column, shape (2N, n) [px/rad], got {Za.shape}")
     dUa = vector_fast(dU, "dU", Za.shape[0], units="[px]")
     if type(bounds) is Bounds and bounds.lb.shape[0] == Za.shape[1]:
         return Za, dUa

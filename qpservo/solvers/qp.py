@@ -46,7 +46,7 @@ from scipy.linalg.lapack import dgels as _dgels
 
 from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
-from ..errors import RangeError, ShapeError, SolverError
+from ..errors import RangeError, SolverError
 from .backends import QPBackend, make_backend
 from .base import CheckedSolver, Step, StepStatus, check_problem, count_active, task_objective
 from .pinv import least_norm_step
@@ -106,13 +106,13 @@ class QP(CheckedSolver):
             raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
         sreg = as_finite_float(solver_regularization, "solver_regularization")
         if sreg < reg:
-            raise ShapeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
+            raise RangeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
         tol = as_finite_float(tolerance, "tolerance")
         if tol <= 0.0:
             raise RangeError(f"tolerance: expected a tolerance > 0, got {tol}")
         self.backend: QPBackend = make_backend(backend, tolerance=tol)
         self.backend_name = backend
-        self.name = f"qp-{backend}"
+        self.name = f"qp-{backend.strip().lower()}"
         self.regularization = reg
         self.solver_regularization = sreg
         self.tolerance = tol
@@ -170,9 +170,10 @@ class QP(CheckedSolver):
                 result = result._replace(ok=True)
                 x = verified[0]
         if not result.ok or x is None or not usable:
-            why = f"{self.backend.name} failed: {result.status}"
             if x is not None and x.shape == (problem.n,) and not np.isfinite(x).all():
-                why += " (non-finite answer)"
+                why = f"{self.backend.name} returned a non-finite answer (status: {result.status})"
+            else:
+                why = f"{self.backend.name} failed: {result.status}"
             if self.strict:
                 raise SolverError(why, problem=problem)
             log.warning("%s; falling back to the clipped least-norm step", why)
