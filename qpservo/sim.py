@@ -127,6 +127,15 @@ def _resolve_sequence(sequence: str | PathLike[str] | ArrayLike) -> tuple[FloatA
     poses = as_float_array(sequence, "sequence", (None, 4, 4), units="[m] (world-from-marker poses)")
     if poses.shape[0] == 0:
         raise ShapeError("sequence: expected at least one pose")
+    R = poses[:, :3, :3]
+    orthonormal = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2)) < 1e-6
+    proper = np.linalg.det(R) > 0.0
+    bottom = np.abs(poses[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) < 1e-12
+    bad = np.flatnonzero(~(orthonormal & proper & bottom))
+    if bad.size:
+        raise ShapeError(
+            f"sequence: expected rigid (4, 4) poses [R p; 0 0 0 1] with R a rotation; poses {bad[:10].tolist()} are not"
+        )
     return poses, "array"
 
 

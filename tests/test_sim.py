@@ -192,3 +192,10 @@ def test_max_steps_must_be_positive(robot: Robot, camera: Camera) -> None:
     for bad in (0, -5, 2.5):
         with pytest.raises(RangeError, match="max_steps"):
             simulate(robot, camera, "fast", 1, solver=QP("daqp"), dt=0.05, max_steps=bad)  # type: ignore[arg-type]
+
+
+def test_non_rigid_poses_are_refused(robot: Robot, camera: Camera) -> None:
+    poses = load_sequence("fast").copy()
+    poses[3, :3, :3] *= 1.1  # a scaled "rotation"
+    with pytest.raises(ShapeError, match=r"rigid.*\[3\]"):
+        simulate(robot, camera, poses, 1, solver=QP("daqp"), dt=0.05)

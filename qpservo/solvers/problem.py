@@ -50,6 +50,9 @@ class QuadraticTerm:
             raise ShapeError(f"P: expected a square (n, n) matrix, got {P.shape}")
         if not np.allclose(P, P.T, rtol=1e-10, atol=1e-12):
             raise ShapeError("P: expected a symmetric matrix")
+        smallest = float(np.linalg.eigvalsh(P).min()) if P.size else 0.0
+        if smallest < -1e-9 * max(1.0, float(np.abs(P).max())):
+            raise RangeError(f"P: expected a positive semi-definite weight, got an eigenvalue {smallest:.3g}")
         r = as_float_array(self.r, "r", (P.shape[0],))
         object.__setattr__(self, "P", P)
         object.__setattr__(self, "r", r)

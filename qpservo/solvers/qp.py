@@ -77,7 +77,8 @@ class QP(CheckedSolver):
     tolerance
         Backend tolerance (feasibility/optimality, in the solver's own sense).
     terms
-        Extra objective terms (`QuadraticTerm`).
+        Extra objective terms (`QuadraticTerm`). With terms there is no unconstrained check and no
+        polish: the answer is the backend's, for ``solver_regularization``.
     constraints
         Extra inequality rows (`LinearInequality`).
     unconstrained_check
