@@ -331,7 +331,7 @@ def write_outputs(records: list[dict[str, Any]], out: Path, meta: dict[str, Any]
     (out / "summary.md").write_text(header + markdown_summary(records))
     from qpservo.plotting import plot_error_vs_dt, plot_solve_times
 
-    plot_error_vs_dt(pub, path=out / "max_error_vs_dt.png")
+    plot_error_vs_dt(pub, key="max_error_after_start_px", path=out / "max_error_vs_dt.png")
     by_controller: dict[str, list[float]] = {}
     for r in records:
         by_controller.setdefault(r["controller"], []).extend(r.get("solve_times_us", []))
