@@ -34,6 +34,10 @@ __all__ = ["Measurement", "MeasurementSource", "ProjectedPoints", "TargetMotionE
 
 Tau = float | Literal["measured"]
 
+#: Least budget [s] for the rest of a step (solve, bookkeeping) when tau is measured: the first
+#: step that meets a bound costs several times the unconstrained steps before it.
+_TAIL_FLOOR = 3e-4
+
 
 @dataclass(frozen=True, slots=True)
 class Measurement:
@@ -174,8 +178,9 @@ def simulate(
         Compute time: seconds (modelled, deterministic) or ``"measured"`` (each step's own
         wall-clock time of measurement, task and solve, as in 2016). With ``"measured"`` the bounds
         use the time spent so far in the step plus 1.5 × the slowest of the last 20 step remainders
-        (solve and bookkeeping; 1 ms before the first); the velocity check uses the step's actual
-        time. A measurement source's own wall time is replaced by the ``elapsed`` it reports.
+        (solve and bookkeeping; at least 1 ms for the first 10 steps, 0.3 ms after); the velocity
+        check uses the step's actual time. A measurement source's own wall time is replaced by the
+        ``elapsed`` it reports.
     gain
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
@@ -286,7 +291,9 @@ def simulate(
                 # a step (solve and bookkeeping; 1 ms before the first) so the step's actual time does
                 # not exceed the estimate.
                 so_far = time.perf_counter() - t0 + m.elapsed
-                tau_est = so_far + 1.5 * max(recent_tails, default=1e-3)
+                # Until 10 steps are known (the first solves set workspaces up), budget 1 ms at least.
+                least = _TAIL_FLOOR if len(recent_tails) >= 10 else 1e-3
+                tau_est = so_far + max(1.5 * max(recent_tails, default=0.0), least)
                 if tau_est >= d:
                     status[k] = "overrun"
                     tau_log[k] = tau_est

@@ -1,0 +1,37 @@
+"""Smoke runs of the other benchmark commands (the comparison has its own tests)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from benchmarks import step_timing, vision, vision_loop
+
+
+def test_step_timing_writes_its_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "timing.md"
+    assert step_timing.main(["--repeat", "1", "--controllers", "pinv-scale,qp-daqp", "--markdown", str(out)]) == 0
+    text = out.read_text()
+    assert "| pinv-scale |" in text and "| qp-daqp |" in text and "ratio to pinv-scale" in text
+    assert "| pinv-scale |" in capsys.readouterr().out
+
+
+def test_step_timing_rejects_bad_flags() -> None:
+    for flags in (["--dt", "-1"], ["--points", "2"], ["--repeat", "0"]):
+        with pytest.raises(SystemExit) as info:
+            step_timing.main(flags)
+        assert info.value.code == 2
+
+
+def test_vision_benchmark_quick(tmp_path: Path) -> None:
+    result = vision.main(["--quick", "--json", str(tmp_path / "v.json")])
+    assert (tmp_path / "v.json").stat().st_size > 0
+    assert result
+
+
+def test_vision_loop_quick(tmp_path: Path) -> None:
+    assert vision_loop.main(["--quick", "--out", str(tmp_path)]) == 0
+    table = (tmp_path / "table.md").read_text()
+    assert table.count("| qp-daqp |") == 12
+    assert (tmp_path / "error_fast_35ms_tau-25ms.png").stat().st_size > 0
