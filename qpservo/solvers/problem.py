@@ -12,6 +12,7 @@ and `QuadraticTerm` objectives (a posture term) plug in without changing any bac
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -171,16 +172,19 @@ def build_qp(
     scale
         The mean diagonal of ``ZᵀZ`` if the caller has it already (see `regularization_weight`).
     """
-    reg = as_finite_float(regularization, "regularization")
-    if reg <= 0.0:
-        raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
+    if type(regularization) is float and 0.0 < regularization < math.inf:
+        reg = regularization
+    else:
+        reg = as_finite_float(regularization, "regularization")
+        if reg <= 0.0:
+            raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
     n = Z.shape[1]
     if scale is None:
         scale = _mean_diagonal(Z)
     inv = 1.0 / scale
     H = Z.T @ Z
     H *= inv
-    H.flat[:: n + 1] += reg
+    H.ravel()[:: n + 1] += reg
     f = Z.T @ dU
     f *= -inv
     for term in terms:

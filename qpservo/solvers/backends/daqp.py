@@ -63,13 +63,14 @@ class DaqpBackend:
     def solve(self, problem: QPProblem, *, x0: FloatArray | None = None) -> BackendResult:
         """Solve ``problem``; daqp warm-starts from its previous active set, so ``x0`` is not needed."""
         p = problem
-        if self._model is None or self._shape != (p.n, p.m):
+        shape = (p.f.shape[0], p.h.shape[0])
+        if self._model is None or self._shape != shape:
             self._setup(p)
             if self._model is None:
                 return BackendResult(None, False, "setup failed", 0)
         else:
             bu, bl = self._stack(p)
-            if p.m:
+            if shape[1]:
                 flag = self._model.update(H=p.H, f=p.f, A=p.G, bupper=bu, blower=bl)
             else:
                 flag = self._model.update(H=p.H, f=p.f, bupper=bu, blower=bl)
