@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol, runtime_checkable
@@ -12,7 +13,16 @@ from .._validation import FloatArray, matrix_fast, vector_fast
 from ..bounds import Bounds
 from ..errors import BoundsError, ShapeError
 
-__all__ = ["CheckedSolver", "Step", "StepSolver", "StepStatus", "check_problem", "count_active", "task_objective"]
+__all__ = [
+    "CheckedSolver",
+    "Step",
+    "StepSolver",
+    "StepStatus",
+    "check_problem",
+    "count_active",
+    "finish_step",
+    "task_objective",
+]
 
 ACTIVE_TOL = 1e-9
 """Distance from a bound [rad] within which a joint counts as on that bound."""
@@ -109,6 +119,33 @@ class CheckedSolver:
     def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
         """`solve` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
         raise NotImplementedError
+
+
+def finish_step(
+    Z: FloatArray,
+    dU: FloatArray,
+    bounds: Bounds,
+    dq: FloatArray,
+    status: StepStatus,
+    t0: float,
+    *,
+    saturated: bool = False,
+    fallback: bool = False,
+    iterations: int = 0,
+    message: str = "",
+) -> Step:
+    """The `Step` for ``dq``, its task error and active bounds computed, timed from ``t0`` (perf_counter)."""
+    return Step(
+        dq=dq,
+        status=status,
+        solve_time=time.perf_counter() - t0,
+        objective=task_objective(Z, dU, dq),
+        active_bounds=count_active(dq, bounds),
+        saturated=saturated,
+        fallback=fallback,
+        iterations=iterations,
+        message=message,
+    )
 
 
 def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArray, FloatArray]:

@@ -19,7 +19,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
 from ..errors import RangeError
-from .base import CheckedSolver, Step, StepStatus, count_active, task_objective
+from .base import CheckedSolver, Step, StepStatus, finish_step
 
 __all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate", "spd_solve"]
 
@@ -129,15 +129,7 @@ class _SaturatedLeastSquares(CheckedSolver):
             status = StepStatus.UNBOUNDED
         else:
             status = StepStatus.SATURATED if changed else StepStatus.OPTIMAL
-        elapsed = time.perf_counter() - t0
-        return Step(
-            dq=dq,
-            status=status,
-            solve_time=elapsed,
-            objective=task_objective(Z, dU, dq),
-            active_bounds=count_active(dq, bounds),
-            saturated=changed,
-        )
+        return finish_step(Z, dU, bounds, dq, status, t0, saturated=changed)
 
     def reset(self) -> None:
         """Nothing to forget: these steps have no state."""

@@ -48,7 +48,7 @@ from .._validation import FloatArray, as_finite_float
 from ..bounds import Bounds
 from ..errors import RangeError, SolverError
 from .backends import QPBackend, make_backend
-from .base import CheckedSolver, Step, StepStatus, check_problem, count_active, task_objective
+from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step
 from .pinv import least_norm_step
 from .problem import LinearInequality, QPProblem, QuadraticTerm, _mean_diagonal, build_qp
 
@@ -147,7 +147,7 @@ class QP(CheckedSolver):
             x = _regularized_least_norm(Za, dUa, rho, self._buffers)
             if x is not None and bool((x >= lb).all() and (x <= ub).all()) and self._rows_ok(x):
                 self._last = x
-                return self._step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
+                return finish_step(Za, dUa, bounds, x, StepStatus.OPTIMAL, t0, iterations=0)
         problem = build_qp(
             Za,
             dUa,
@@ -180,7 +180,7 @@ class QP(CheckedSolver):
             log.warning("%s; falling back to the clipped least-norm step", why)
             self._last = None
             dq = bounds.clip(least_norm_step(Za, dUa))
-            return self._step(
+            return finish_step(
                 Za, dUa, bounds, dq, StepStatus.FALLBACK, t0, fallback=True, iterations=result.iterations, message=why
             )
         polished = None
@@ -208,37 +208,12 @@ class QP(CheckedSolver):
                 message = f"{self.backend.name} overshot a bound by {overshoot:.3g} rad; projected into [lb, ub]"
             x = np.minimum(np.maximum(x, lb), ub)
         self._last = x
-        step = self._step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
+        step = finish_step(Za, dUa, bounds, x, status, t0, iterations=result.iterations, message=message)
         self._was_active = step.active_bounds > 0
         return step
 
     def _rows_ok(self, x: FloatArray) -> bool:
         return all(bool((c.G @ x <= c.h).all()) for c in self.constraints)
-
-    @staticmethod
-    def _step(
-        Z: FloatArray,
-        dU: FloatArray,
-        bounds: Bounds,
-        dq: FloatArray,
-        status: StepStatus,
-        t0: float,
-        *,
-        fallback: bool = False,
-        iterations: int = 0,
-        message: str = "",
-    ) -> Step:
-        elapsed = time.perf_counter() - t0
-        return Step(
-            dq=dq,
-            status=status,
-            solve_time=elapsed,
-            objective=task_objective(Z, dU, dq),
-            active_bounds=count_active(dq, bounds),
-            fallback=fallback,
-            iterations=iterations,
-            message=message,
-        )
 
     def reset(self) -> None:
         """Forget the warm start and drop the backend workspace."""
