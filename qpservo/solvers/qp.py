@@ -160,7 +160,7 @@ class QP(CheckedSolver):
         result = self.backend.solve(problem, x0=self._last)
         x = result.x
         message = ""
-        usable = x is not None and x.shape == (problem.n,) and bool(np.isfinite(x).all())
+        usable = x is not None and x.shape == (problem.n,) and math.isfinite(float(x @ x))
         if usable and not result.ok and self.polish and simple and problem.m == 0:
             # A backend that stopped short ("solved inaccurate", iteration limit) may still have found
             # the active set: the exact polish verifies the KKT conditions, or the step falls back.
@@ -345,7 +345,8 @@ def _polish(
             if w > wrong:
                 worst, wrong = i, w
         if worst < 0:
-            worst = _release_test(Z, dU, rho, xs, state, [i for i in fixed if abs(g[i]) <= 1e6 * gtol])
+            ambiguous = [i for i in fixed if abs(g[i]) <= 1e6 * gtol]
+            worst = _release_test(Z, dU, rho, xs, state, ambiguous) if ambiguous else -1
             if worst < 0:
                 return xa, len(fixed), 0.5 * float(res @ res)
         state[worst] = 0
