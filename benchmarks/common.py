@@ -6,16 +6,24 @@ import os
 import platform
 import subprocess
 import sys
+from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 import qpservo
+from qpservo import Camera, Robot, pa10, pa10_camera
 from qpservo.solvers import QP, DampedLeastSquares, PseudoInverse, StepSolver, available_backends
 
 #: Damping of the ``dls`` controller [px/rad].
 DLS_DAMPING = 10.0
 
 BASELINE = "pinv-scale"
+
+
+@lru_cache(maxsize=1)
+def pa10_models() -> tuple[Robot, Camera]:
+    """The built-in PA10 and its camera, built once per (worker) process."""
+    return pa10(), pa10_camera()
 
 
 def controller_names() -> list[str]:

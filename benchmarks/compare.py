@@ -14,6 +14,7 @@ import argparse
 import csv
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -24,7 +25,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from benchmarks.common import BASELINE, controller_names, environment, make_controller
+from benchmarks.common import BASELINE, controller_names, environment, make_controller, pa10_models
 from qpservo.sequences import SEQUENCE_NAMES
 from qpservo.trace import SUMMARY_KEYS
 
@@ -56,21 +57,16 @@ class Cell:
     depth: float | str
 
 
-_MODELS: dict[str, Any] = {}
-
-
 def run_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell and return its record (plus ``solve_times_us``, the per-step solve times)."""
-    from qpservo.models import pa10, pa10_camera
     from qpservo.sim import simulate
 
-    if not _MODELS:
-        # Fallbacks are counted in the records; keep their log lines off the progress bar.
-        logging.getLogger("qpservo").setLevel(logging.ERROR)
-        _MODELS["robot"], _MODELS["camera"] = pa10(), pa10_camera()
+    # Fallbacks are counted in the records; keep their log lines off the progress bar.
+    logging.getLogger("qpservo").setLevel(logging.ERROR)
+    robot, camera = pa10_models()
     trace = simulate(
-        _MODELS["robot"],
-        _MODELS["camera"],
+        robot,
+        camera,
         cell.sequence,
         cell.points,
         solver=make_controller(cell.controller),
@@ -122,28 +118,26 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
-def _tau(text: str) -> float | str:
-    if text == "measured":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected seconds >= 0 or "measured", got {text!r}') from None
-    if not np.isfinite(value) or value < 0.0:
-        raise argparse.ArgumentTypeError(f'expected seconds >= 0 or "measured", got {text!r}')
-    return value
+def _number_or(word: str, *, what: str, allow_zero: bool) -> Callable[[str], float | str]:
+    """A flag value: ``word`` itself, or a finite number > 0 (>= 0 with ``allow_zero``)."""
+    bound = ">= 0" if allow_zero else "> 0"
+
+    def parse(text: str) -> float | str:
+        if text == word:
+            return text
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value) or value < 0.0 or (value == 0.0 and not allow_zero):
+            raise argparse.ArgumentTypeError(f'expected {what} {bound} or "{word}", got {text!r}')
+        return value
+
+    return parse
 
 
-def _depth(text: str) -> float | str:
-    if text == "true":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected metres > 0 or "true", got {text!r}') from None
-    if not np.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f'expected metres > 0 or "true", got {text!r}')
-    return value
+_tau = _number_or("measured", what="seconds", allow_zero=True)
+_depth = _number_or("true", what="metres", allow_zero=False)
 
 
 def _workers(text: str) -> int:

@@ -35,11 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import make_controller
+from benchmarks.common import make_controller, pa10_models
 from qpservo import analysis, plotting
-from qpservo.camera import Camera
-from qpservo.models import pa10, pa10_camera
-from qpservo.robot import Robot
 from qpservo.sequences import load_sequence, marker_points
 from qpservo.sim import simulate
 from qpservo.trace import SUMMARY_KEYS, Trace
@@ -62,20 +59,10 @@ SATURATING_RUN = ("medium", 3, 10)
 #: The report's error-over-time periods [ms] per sequence.
 REPORT_ERROR_DT_MS = {"slow": (50, 35), "medium": (50, 35), "fast": (100,)}
 
-_MODELS: tuple[Robot, Camera] | None = None
-
-
-def _models() -> tuple[Robot, Camera]:
-    """The PA10 and its camera, built once per process."""
-    global _MODELS
-    if _MODELS is None:
-        _MODELS = (pa10(), pa10_camera())
-    return _MODELS
-
 
 def run(sequence: str, points: int, dt_ms: float, controller: str, **kwargs: Any) -> Trace:
     """One servo run with the 2016 settings (depth 0.5 m, τ = 0, λ = 1 unless overridden)."""
-    robot, camera = _models()
+    robot, camera = pa10_models()
     options: dict[str, Any] = {"tau": TAU, "gain": GAIN, "depth": DEPTH}
     options.update(kwargs)
     return simulate(robot, camera, sequence, points, solver=make_controller(controller), dt=dt_ms * 1e-3, **options)
@@ -107,7 +94,7 @@ def marker_image_motion(trace: Trace, sequence: str, points: int) -> np.ndarray:
     ``w[k] = −(proj(q[k−1], pose k) − proj(q[k−1], pose k−1))``, and ``proj(q[k−1], pose k)`` is
     ``trace.pixels[k]``.
     """
-    robot, camera = _models()
+    robot, camera = pa10_models()
     poses = load_sequence(sequence)[: trace.steps]
     pts = marker_points(points)[:1]
     w = np.empty((trace.steps, 2))

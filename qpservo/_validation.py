@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import NonFiniteError, ShapeError
+from .errors import NonFiniteError, RangeError, ShapeError
 
 FloatArray = NDArray[np.float64]
 
@@ -85,3 +85,12 @@ def matrix_fast(value: ArrayLike, name: str, rows: int | None, cols: int | None,
     ):
         return value
     return as_float_array(value, name, (rows, cols), units=units)
+
+
+def positive_float(value: float, name: str, *, what: str, units: str = "") -> float:
+    """Return ``value`` as a finite float > 0, or raise `RangeError` naming it (``what`` describes it)."""
+    out = as_finite_float(value, name, units=units)
+    if out <= 0.0:
+        unit_text = f" {units}" if units else ""
+        raise RangeError(f"{name}: expected {what} > 0{unit_text}, got {out}")
+    return out

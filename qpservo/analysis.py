@@ -72,7 +72,7 @@ from typing import TYPE_CHECKING, Literal, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._validation import FloatArray, as_finite_float, as_float_array
+from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
 from .errors import RangeError, ShapeError, TimingError
 
 if TYPE_CHECKING:
@@ -103,9 +103,7 @@ _SCAN_POINTS = 1001
 
 
 def _check_gain(gain: float) -> float:
-    lam = as_finite_float(gain, "gain")
-    if lam <= 0.0:
-        raise RangeError(f"gain: expected a loop gain λ > 0 (dimensionless), got {lam}")
+    lam = positive_float(gain, "gain", what="a loop gain λ (dimensionless)")
     return lam
 
 

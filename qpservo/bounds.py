@@ -144,9 +144,13 @@ def joint_step_bounds(robot: Robot, q: ArrayLike, *, dt: float, tau: float = 0.0
         ``lb, ub`` ``(n,)`` [rad] and the velocity-only box ``±v_max (dt - tau)``.
     """
     span = motion_time(dt, tau)
-    qa = robot.check_q(q)
-    vel = robot.v_max * span
+    return _step_box(robot.check_q(q), robot.q_min, robot.q_max, robot.v_max, span)
+
+
+def _step_box(q: FloatArray, q_min: FloatArray, q_max: FloatArray, v_max: FloatArray, span: float) -> Bounds:
+    """`joint_step_bounds` on checked arguments (the hot path): ``span = dt - tau`` [s] > 0."""
+    vel = v_max * span
     vlb = -vel
-    lb = np.maximum(vlb, np.minimum(robot.q_min - qa, 0.0))
-    ub = np.minimum(vel, np.maximum(robot.q_max - qa, 0.0))
+    lb = np.maximum(vlb, np.minimum(q_min - q, 0.0))
+    ub = np.minimum(vel, np.maximum(q_max - q, 0.0))
     return _bounds_unchecked(lb, ub, vlb, vel)

@@ -13,13 +13,13 @@ from typing import NamedTuple, cast
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, vector_fast
-from .bounds import Bounds, _bounds_unchecked, motion_time
+from ._validation import FloatArray, as_float_array, matrix_fast, positive_float, vector_fast
+from .bounds import Bounds, _step_box, motion_time
 from .camera import Camera, _interaction
-from .errors import DepthError, NonFiniteError, RangeError, ShapeError
+from .errors import DepthError, NonFiniteError, ShapeError
 from .robot import Robot
 from .solvers.base import Step, StepSolver
-from .task import Depth
+from .task import Depth, check_depth
 
 __all__ = ["ImageServo", "ServoStep"]
 
@@ -88,18 +88,9 @@ class ImageServo:
             raise ShapeError("target: expected at least one point, shape (N, 2) [px] with N >= 1")
         if not callable(getattr(solver, "solve", None)):
             raise ShapeError(f"solver: expected a step solver with a solve(Z, dU, bounds) method, got {solver!r}")
-        self.gain = as_finite_float(gain, "gain")
-        if self.gain <= 0.0:
-            raise RangeError(f"gain: expected a gain > 0, got {self.gain}")
-        self._fixed: FloatArray | None = None
-        if isinstance(depth, str):
-            if depth != "true":
-                raise DepthError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
-        else:
-            d = as_finite_float(depth, "depth", units="m")
-            if d <= 0.0:
-                raise DepthError(f'depth: expected a depth > 0 m or "true", got {d}')
-            self._fixed = np.full(self.target.shape[0], d)
+        self.gain = positive_float(gain, "gain", what="a gain")
+        d = check_depth(depth)
+        self._fixed: FloatArray | None = None if d is None else np.full(self.target.shape[0], d)
         # Hot-path caches: the solver's unchecked entry point (the servo builds Z, dU and the
         # bounds itself, finite by construction) and the limits.
         self._solve = getattr(solver, "solve_trusted", solver.solve)
@@ -203,9 +194,5 @@ class ImageServo:
                 matrix_fast(jacobian, "jacobian", 6, n)
             raise NonFiniteError("Z, dU: expected finite values; the image Jacobian or error is not finite")
         v_max, q_min, q_max = self._limits
-        vel = v_max * span
-        nvel = -vel
-        lb = np.maximum(nvel, np.minimum(q_min - qa, 0.0))
-        ub = np.minimum(vel, np.maximum(q_max - qa, 0.0))
-        bounds = _bounds_unchecked(lb, ub, nvel, vel)
+        bounds = _step_box(qa, q_min, q_max, v_max, span)
         return ServoStep(self._solve(Z, dU, bounds), Z, dU, bounds)

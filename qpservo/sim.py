@@ -19,7 +19,7 @@ from typing import Literal, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array
+from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
 from .bounds import motion_time
 from .camera import Camera
 from .controller import ImageServo
@@ -27,7 +27,7 @@ from .errors import DepthError, RangeError, ShapeError, TimingError
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
 from .solvers.base import StepSolver
-from .task import Depth
+from .task import Depth, check_depth
 from .trace import Trace
 
 __all__ = ["Measurement", "MeasurementSource", "ProjectedPoints", "TargetMotionEstimate", "simulate"]
@@ -83,6 +83,16 @@ class MeasurementSource(Protocol):
         ...
 
 
+#: Smallest depth [m] at which a point counts as in front of the camera (as `Camera.visible`).
+_MIN_DEPTH = 1e-6
+
+
+def marker_points_in_camera(camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> FloatArray:
+    """``(N, 3)`` points given in the Marker frame, expressed in the optical frame [m] (unchecked)."""
+    world = points @ marker_pose[:3, :3].T + marker_pose[:3, 3]
+    return (world - camera_pose[:3, 3]) @ camera_pose[:3, :3]
+
+
 class ProjectedPoints:
     """The exact projection of the points (the 2016 simulation's measurement).
 
@@ -100,13 +110,16 @@ class ProjectedPoints:
 
     def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
         """Project ``points`` (N, 3) [m, Marker frame]; lost if any is outside the image or behind."""
-        world = points @ marker_pose[:3, :3].T + marker_pose[:3, 3]
-        pc = (world - camera_pose[:3, 3]) @ camera_pose[:3, :3]
-        ok = self.camera.visible(pc, margin=self.margin)
-        if not ok.all():
-            bad = np.flatnonzero(~ok).tolist()
-            return Measurement(None, None, reason=f"points {bad} outside the image or behind the camera")
+        pc = marker_points_in_camera(camera_pose, marker_pose, points)
+        behind = pc[:, 2] <= _MIN_DEPTH
+        if behind.any():
+            bad = np.flatnonzero(behind).tolist()
+            return Measurement(None, None, reason=f"points {bad} behind the camera")
         uv, z = self.camera.project(pc)
+        inside = self.camera.in_image(uv, margin=self.margin)
+        if not inside.all():
+            bad = np.flatnonzero(~inside).tolist()
+            return Measurement(None, None, reason=f"points {bad} outside the image")
         return Measurement(uv, z)
 
     def reset(self) -> None:
@@ -222,10 +235,8 @@ def simulate(
         raise TimingError(f'tau: expected a compute time in seconds or "measured", got {tau!r}')
     tau_model = 0.0 if measured_tau else as_finite_float(tau, "tau", units="s")  # type: ignore[arg-type]
     motion_time(d, tau_model)
-    lam = as_finite_float(gain, "gain")
-    if lam <= 0.0:
-        raise RangeError(f"gain: expected a gain > 0, got {lam}")
-    fixed_depth: float | None = None if isinstance(depth, str) else as_finite_float(depth, "depth", units="m")
+    lam = positive_float(gain, "gain", what="a gain")
+    fixed_depth = check_depth(depth)
     q = robot.check_within_limits(robot.home if q0 is None else q0, name="q0").copy()
     start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))
     source: MeasurementSource = ProjectedPoints(camera) if measurement is None else measurement

@@ -20,7 +20,7 @@ from .camera import Camera, _interaction
 from .errors import DepthError, ShapeError
 from .robot import Robot
 
-__all__ = ["ImageTask", "image_task", "points_in_camera", "report_image_jacobian", "task_from_pixels"]
+__all__ = ["ImageTask", "check_depth", "image_task", "points_in_camera", "report_image_jacobian", "task_from_pixels"]
 
 Depth = float | Literal["true"]
 
@@ -73,15 +73,21 @@ def points_in_camera(camera_pose: ArrayLike, points_world: ArrayLike) -> FloatAr
     return (P - T[:3, 3]) @ T[:3, :3]
 
 
-def _depths(depth: Depth, true_depths: FloatArray) -> FloatArray:
+def check_depth(depth: Depth) -> float | None:
+    """The fixed depth [m] of a ``depth`` argument, or None for ``"true"``; `DepthError` otherwise."""
     if isinstance(depth, str):
         if depth != "true":
             raise DepthError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
-        return true_depths
+        return None
     d = as_finite_float(depth, "depth", units="m")
     if d <= 0.0:
         raise DepthError(f'depth: expected a depth > 0 m or "true", got {d}')
-    return np.full(true_depths.shape[0], d)
+    return d
+
+
+def _depths(depth: Depth, true_depths: FloatArray) -> FloatArray:
+    d = check_depth(depth)
+    return true_depths if d is None else np.full(true_depths.shape[0], d)
 
 
 def image_task(

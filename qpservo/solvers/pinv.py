@@ -14,14 +14,14 @@ import time
 from typing import Literal
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
-from .._validation import FloatArray, as_finite_float
+from .._validation import FloatArray, positive_float
 from ..bounds import Bounds
 from ..errors import RangeError
 from .base import CheckedSolver, Step, StepStatus, finish_step
+from .linalg import ridge, spd_solve
 
-__all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate", "spd_solve"]
+__all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate"]
 
 Saturation = Literal["scale", "clip", "none"]
 _SATURATIONS = ("scale", "clip", "none")
@@ -30,23 +30,13 @@ _SATURATIONS = ("scale", "clip", "none")
 _RESIDUAL_TOL = 1e-7
 
 
-def spd_solve(G: FloatArray, b: FloatArray) -> FloatArray | None:
-    """Solve ``G x = b`` for a symmetric positive definite ``G`` by Cholesky (LAPACK ``dposv``).
-
-    Returns None when ``G`` is not numerically positive definite. About 1.5 µs for 6 × 6, where
-    ``numpy.linalg.solve`` takes about 7 µs.
-    """
-    _, x, info = _dposv(G, b)
-    return x if info == 0 else None
-
-
 def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> FloatArray:
     """The least-norm least-squares step ``Zᵀ (Z Zᵀ + damping² I)⁻¹ dU``.
 
     Uses the ``2N × 2N`` normal equations by Cholesky when they are well posed (fast), and an SVD
-    least-squares solve (``numpy.linalg.lstsq``, the minimum-norm least-squares answer) when
-    ``Z Zᵀ`` is singular or the solve is inaccurate, so the answer is sound for any ``Z``
-    (rank-deficient, zero).
+    least-squares solve (``numpy.linalg.lstsq``, the minimum-norm least-squares answer; with damping,
+    a QR solve of ``[Z; λ I]``) when ``Z Zᵀ`` is singular or the solve is inaccurate, so the answer
+    is sound for any ``Z`` (rank-deficient, zero).
 
     Parameters
     ----------
@@ -64,7 +54,7 @@ def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> F
     m = Z.shape[0]
     G = Z @ Z.T
     if damping:
-        G.flat[:: m + 1] += damping * damping
+        G.ravel()[:: m + 1] += damping * damping
     y = spd_solve(G, dU)
     if y is not None:
         dq = Z.T @ y
@@ -78,9 +68,9 @@ def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> F
             if float(r @ r) <= (_RESIDUAL_TOL * _RESIDUAL_TOL) * float(dU @ dU):
                 return dq
     if damping:
-        A = np.vstack((Z, damping * np.eye(Z.shape[1])))
-        b = np.concatenate((dU, np.zeros(Z.shape[1])))
-        return np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], dtype=np.float64)
+        x = ridge(Z, dU, damping * damping)
+        if x is not None:
+            return x
     return np.asarray(np.linalg.lstsq(Z, dU, rcond=None)[0], dtype=np.float64)
 
 
@@ -177,9 +167,7 @@ class DampedLeastSquares(_SaturatedLeastSquares):
     """
 
     def __init__(self, damping: float, *, saturation: Saturation = "scale") -> None:
-        lam = as_finite_float(damping, "damping", units="px/rad")
-        if lam <= 0.0:
-            raise RangeError(f"damping: expected a damping > 0 px/rad, got {lam}")
+        lam = positive_float(damping, "damping", what="a damping", units="px/rad")
         self.saturation = _check_saturation(saturation)
         self.damping = lam
         self.name = "dls"

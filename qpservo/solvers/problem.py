@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, as_finite_float, as_float_array
+from .._validation import FloatArray, as_float_array, positive_float
 from ..bounds import Bounds
 from ..errors import RangeError, ShapeError
 
@@ -175,9 +175,7 @@ def build_qp(
     if type(regularization) is float and 0.0 < regularization < math.inf:
         reg = regularization
     else:
-        reg = as_finite_float(regularization, "regularization")
-        if reg <= 0.0:
-            raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
+        reg = positive_float(regularization, "regularization", what="a relative weight")
     n = Z.shape[1]
     if scale is None:
         scale = _mean_diagonal(Z)

@@ -42,13 +42,13 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dgels as _dgels
 
-from .._validation import FloatArray, as_finite_float
+from .._validation import FloatArray, as_finite_float, positive_float
 from ..bounds import Bounds
 from ..errors import RangeError, SolverError
 from .backends import QPBackend, make_backend
 from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step
+from .linalg import Buffers, ridge
 from .pinv import least_norm_step
 from .problem import LinearInequality, QPProblem, QuadraticTerm, _mean_diagonal, build_qp
 
@@ -102,15 +102,11 @@ class QP(CheckedSolver):
         polish: bool = True,
         strict: bool = False,
     ) -> None:
-        reg = as_finite_float(regularization, "regularization")
-        if reg <= 0.0:
-            raise RangeError(f"regularization: expected a relative weight > 0, got {reg}")
+        reg = positive_float(regularization, "regularization", what="a relative weight")
         sreg = as_finite_float(solver_regularization, "solver_regularization")
         if sreg < reg:
             raise RangeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
-        tol = as_finite_float(tolerance, "tolerance")
-        if tol <= 0.0:
-            raise RangeError(f"tolerance: expected a tolerance > 0, got {tol}")
+        tol = positive_float(tolerance, "tolerance", what="a tolerance")
         self.backend: QPBackend = make_backend(backend, tolerance=tol)
         self.backend_name = backend
         self.name = f"qp-{backend.strip().lower()}"
@@ -228,40 +224,13 @@ class QP(CheckedSolver):
         )
 
 
-Buffers = dict[tuple[int, int], tuple[FloatArray, FloatArray]]
-
-
-def _ridge(A: FloatArray, r: FloatArray, rho: float, buffers: Buffers | None = None) -> FloatArray | None:
-    """``argmin ‖A x − r‖² + ρ‖x‖²`` by QR of the stacked ``[A; √ρ I]`` (LAPACK ``dgels``).
-
-    QR does not square the condition number of ``A`` as the normal equations would, so the answer
-    is accurate to rounding even for the ill-conditioned or rank-deficient ``A`` of image tasks
-    (``√ρ I`` keeps the stack of full column rank); about 6 µs for 6 × 7. None if LAPACK fails.
-    The stacked matrix and right-hand side can live in ``buffers``, kept per shape by the caller (one
-    per solver, so solvers in different threads never share them); their zero blocks stay zero, as
-    LAPACK works on copies.
-    """
-    m, k = A.shape
-    pair = None if buffers is None else buffers.get((m, k))
-    if pair is None:
-        pair = (np.zeros((m + k, k)), np.zeros(m + k))
-        if buffers is not None:
-            buffers[(m, k)] = pair
-    stack, rhs = pair
-    stack[:m] = A
-    stack.ravel()[m * k :: k + 1] = math.sqrt(rho)
-    rhs[:m] = r
-    _, x, info = _dgels(stack, rhs)
-    return x[:k] if info == 0 else None
-
-
 def _regularized_least_norm(
     Z: FloatArray, dU: FloatArray, rho: float, buffers: Buffers | None = None
 ) -> FloatArray | None:
-    """``Zᵀ (Z Zᵀ + ρ I)⁻¹ dU`` = ``argmin ‖Z x − dU‖² + ρ‖x‖²``, accurately (`_ridge`), or None."""
+    """``Zᵀ (Z Zᵀ + ρ I)⁻¹ dU`` = ``argmin ‖Z x − dU‖² + ρ‖x‖²``, accurately (`ridge`), or None."""
     if Z.shape[0] == 0:
         return np.zeros(Z.shape[1])
-    return _ridge(Z, dU, rho, buffers)
+    return ridge(Z, dU, rho, buffers)
 
 
 def _polish(
@@ -270,7 +239,7 @@ def _polish(
     """Make the backend's answer exact: primal active-set iterations warm-started from it.
 
     Starting from ``x`` with the working set of joints on (within a small tolerance of) a bound,
-    each iteration solves the free joints exactly (`_ridge`), then either steps to the nearest
+    each iteration solves the free joints exactly (`ridge`), then either steps to the nearest
     blocking bound (adding it) or, if the point is feasible, drops the bound whose multiplier has
     the wrong sign; it stops when the KKT conditions hold (Nocedal & Wright, Numerical
     Optimization, §16.3). A backend that found the right active set needs one iteration.
@@ -302,9 +271,9 @@ def _polish(
         if free:
             if len(free) < n:
                 r = dU - Z @ np.array([xs[i] if state[i] else 0.0 for i in range(n)])
-                xf = _ridge(Z[:, free], r, rho, buffers)
+                xf = ridge(Z[:, free], r, rho, buffers)
             else:
-                xf = _ridge(Z, dU, rho, buffers)
+                xf = ridge(Z, dU, rho, buffers)
             if xf is None:
                 return None
             target = list(xs)
@@ -369,7 +338,7 @@ def _release_test(
         trial[i] = 0
         free = [j for j in range(n) if trial[j] == 0]
         r = dU - Z @ np.array([0.0 if trial[j] == 0 else xs[j] for j in range(n)])
-        xf = _ridge(Z[:, free], r, rho)
+        xf = ridge(Z[:, free], r, rho)
         if xf is None:
             continue
         moved = float(xf[free.index(i)]) - xs[i]

@@ -28,7 +28,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..camera import Camera
 from ..errors import MarkerNotFound, RangeError, ShapeError
-from ..sim import Measurement
+from ..sim import Measurement, marker_points_in_camera
 from .aruco import ArucoDetection, aruco_texture, detect_aruco
 from .detect import Detection, MarkerTracker, detect_marker1
 from .pose import estimate_marker_pose
@@ -153,8 +153,7 @@ class VisionMeasurement:
         elapsed = time.perf_counter() - t0
         if self.marker == "aruco":
             # Corners of a square have no perspective bias: the truth is their projection.
-            world = points @ marker_pose[:3, :3].T + marker_pose[:3, 3]
-            pc = (world - camera_pose[:3, 3]) @ camera_pose[:3, :3]
+            pc = marker_points_in_camera(camera_pose, marker_pose, points)
             truth = self.camera.project(pc)[0] if (pc[:, 2] > 0).all() else None
             if depths is None and self.estimate_depth and truth is not None:
                 depths = pc[:, 2].copy()

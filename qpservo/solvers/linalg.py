@@ -1,0 +1,55 @@
+"""Small dense linear solves for the step solvers, straight on LAPACK.
+
+For the 2N × n matrices of an image task numpy's per-call overhead dominates: these call the LAPACK
+routines through SciPy's thin wrappers (about 1.5 µs for a 6 × 6 Cholesky, where
+``numpy.linalg.solve`` takes about 7 µs).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg.lapack import dgels as _dgels
+from scipy.linalg.lapack import dposv as _dposv
+
+from .._validation import FloatArray
+
+__all__ = ["Buffers", "ridge", "spd_solve"]
+
+
+def spd_solve(G: FloatArray, b: FloatArray) -> FloatArray | None:
+    """Solve ``G x = b`` for a symmetric positive definite ``G`` by Cholesky (LAPACK ``dposv``).
+
+    Returns None when ``G`` is not numerically positive definite. About 1.5 µs for 6 × 6, where
+    ``numpy.linalg.solve`` takes about 7 µs.
+    """
+    _, x, info = _dposv(G, b)
+    return x if info == 0 else None
+
+
+Buffers = dict[tuple[int, int], tuple[FloatArray, FloatArray]]
+
+
+def ridge(A: FloatArray, r: FloatArray, rho: float, buffers: Buffers | None = None) -> FloatArray | None:
+    """``argmin ‖A x − r‖² + ρ‖x‖²`` by QR of the stacked ``[A; √ρ I]`` (LAPACK ``dgels``).
+
+    QR does not square the condition number of ``A`` as the normal equations would, so the answer
+    is accurate to rounding even for the ill-conditioned or rank-deficient ``A`` of image tasks
+    (``√ρ I`` keeps the stack of full column rank); about 6 µs for 6 × 7. None if LAPACK fails.
+    The stacked matrix and right-hand side can live in ``buffers``, kept per shape by the caller (one
+    per solver, so solvers in different threads never share them); their zero blocks stay zero, as
+    LAPACK works on copies.
+    """
+    m, k = A.shape
+    pair = None if buffers is None else buffers.get((m, k))
+    if pair is None:
+        pair = (np.zeros((m + k, k)), np.zeros(m + k))
+        if buffers is not None:
+            buffers[(m, k)] = pair
+    stack, rhs = pair
+    stack[:m] = A
+    stack.ravel()[m * k :: k + 1] = math.sqrt(rho)
+    rhs[:m] = r
+    _, x, info = _dgels(stack, rhs)
+    return x[:k] if info == 0 else None
