@@ -226,6 +226,27 @@ def bench_photos(photos: Path, repeat: int) -> dict[str, Any] | None:
     return out
 
 
+BIAS_DISTANCES = (0.3, 0.5, 1.0)
+BIAS_TILTS_DEG = (10.0, 20.0, 40.0)
+
+
+def bias_table(camera: Camera) -> dict[str, dict[str, float]]:
+    """Perspective bias [px] of the worst circle, plate centred and facing, tilted about the camera x axis.
+
+    Keys: distance [m] → tilt [deg] → bias; plus the Home-like pose (0.5 m, no tilt).
+    """
+    table: dict[str, dict[str, float]] = {}
+    for d in (*BIAS_DISTANCES,):
+        row: dict[str, float] = {}
+        for tilt in (0.0, *BIAS_TILTS_DEG):
+            T = np.eye(4)
+            T[:3, :3] = _axis_angle(np.array([1.0, 0.0, 0.0]), np.radians(tilt)) @ FACING
+            T[:3, 3] = (0.0, 0.0, d)
+            row[f"{tilt:g}"] = float(np.hypot(*perspective_bias(camera, EYE, T).T).max())
+        table[f"{d:g}"] = row
+    return table
+
+
 def _print_report(res: dict[str, Any]) -> None:
     print(
         f"qpservo {res['environment']['qpservo']} ({res['environment']['commit']}), OpenCV {cv2.__version__}, "
@@ -244,6 +265,10 @@ def _print_report(res: dict[str, Any]) -> None:
         ):
             e = r[key]
             print(f"  {text} median {e['median_px']:.3f}  p99 {e['p99_px']:.3f}  max {e['max_px']:.3f} px")
+    print("\nperspective bias of the worst circle [px], plate centred, tilted about the camera x axis:")
+    print("  distance " + "".join(f"  tilt {t:>4g}°" for t in (0.0, *BIAS_TILTS_DEG)))
+    for d, row in res["bias_table"].items():
+        print(f"  {d:>6s} m " + "".join(f"  {v:9.3f}" for v in row.values()))
     t = res["tracking"]
     print(
         f"\ntracking a moving marker: {t['frames']} frames: {t['refits']} refitted near the prediction, "
@@ -298,6 +323,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "opencv": cv2.__version__,
         "cv2_threads": cv2.getNumThreads(),
         "settings": {"frames": args.frames, "repeat": args.repeat, "seed": args.seed, "quick": args.quick},
+        "bias_table": bias_table(camera),
         "rendered": bench_rendered(camera, args.frames, args.seed),
         "tracking": bench_tracking(camera, max(args.frames // 2, 20)),
         "photos": bench_photos(args.photos, args.repeat),

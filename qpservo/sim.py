@@ -299,10 +299,9 @@ def simulate(
             ff = None if feedforward is None else feedforward.predict(k, uv)
             if measured_tau:
                 # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of
-                # a step (solve and bookkeeping; 1 ms before the first) so the step's actual time does
-                # not exceed the estimate.
+                # a step (solve and bookkeeping) so the step's actual time does not exceed the estimate;
+                # at least 1 ms until 10 steps are known (the first solves set workspaces up).
                 so_far = time.perf_counter() - t0 + m.elapsed
-                # Until 10 steps are known (the first solves set workspaces up), budget 1 ms at least.
                 least = _TAIL_FLOOR if len(recent_tails) >= 10 else 1e-3
                 tau_est = so_far + max(1.5 * max(recent_tails, default=0.0), least)
                 if tau_est >= d:

@@ -1,8 +1,8 @@
 """Small dense linear solves for the step solvers, straight on LAPACK.
 
 For the 2N × n matrices of an image task numpy's per-call overhead dominates: these call the LAPACK
-routines through SciPy's thin wrappers (about 1.5 µs for a 6 × 6 Cholesky, where
-``numpy.linalg.solve`` takes about 7 µs).
+routines through SciPy's thin wrappers, which cost a fraction of ``numpy.linalg.solve``'s overhead.
+Whole-step times: ``python -m benchmarks.step_timing``.
 """
 
 from __future__ import annotations
@@ -21,8 +21,7 @@ __all__ = ["Buffers", "ridge", "spd_solve"]
 def spd_solve(G: FloatArray, b: FloatArray) -> FloatArray | None:
     """Solve ``G x = b`` for a symmetric positive definite ``G`` by Cholesky (LAPACK ``dposv``).
 
-    Returns None when ``G`` is not numerically positive definite. About 1.5 µs for 6 × 6, where
-    ``numpy.linalg.solve`` takes about 7 µs.
+    Returns None when ``G`` is not numerically positive definite.
     """
     _, x, info = _dposv(G, b)
     return x if info == 0 else None
@@ -36,7 +35,7 @@ def ridge(A: FloatArray, r: FloatArray, rho: float, buffers: Buffers | None = No
 
     QR does not square the condition number of ``A`` as the normal equations would, so the answer
     is accurate to rounding even for the ill-conditioned or rank-deficient ``A`` of image tasks
-    (``√ρ I`` keeps the stack of full column rank); about 6 µs for 6 × 7. None if LAPACK fails.
+    (``√ρ I`` keeps the stack of full column rank). None if LAPACK fails.
     The stacked matrix and right-hand side can live in ``buffers``, kept per shape by the caller (one
     per solver, so solvers in different threads never share them); their zero blocks stay zero, as
     LAPACK works on copies.

@@ -5,7 +5,7 @@
 ρ is ``regularization`` times the mean diagonal of ``ZᵀZ`` (1e-13 by default): small enough that
 with no bound active the answer, ``Zᵀ(ZZᵀ + ρI)⁻¹dU``, is the least-norm pseudo-inverse step to
 within ``ρ/σ_min²`` relative (it is shrunk by ``ρ/(σ_i² + ρ)`` along each singular direction of
-``Z``): about 3e-7 along the weakest direction of the PA10's three-point task at Home, more near
+``Z``): below 1e-6 for the PA10's three-point task at Home (a test checks it), more near
 configurations where ``Z`` is close to singular and the pseudo-inverse step itself blows up.
 
 Numerics

@@ -4,7 +4,7 @@ Importing this subpackage imports OpenCV (``cv2``); ``import qpservo`` does not.
 
 * `render_view`: the camera's 1024×768 view of the plate (a few ms).
 * `detect_marker1`: the four circle centres with sub-pixel accuracy, or
-  `qpservo.errors.MarkerNotFound` saying why (about 1.2 ms a frame);
+  `qpservo.errors.MarkerNotFound` saying why (about 1.1 ms a frame: ``python -m benchmarks.vision``);
   `MarkerTracker` and `refit_marker1` look near the last detection first.
 * `perspective_bias`, `projected_ellipse_centres`, `projected_circle_centres`:
   where the detector should find the circles, and how far that is from the

@@ -18,7 +18,8 @@ does, and as the 2016 centroid detectors did) therefore differs from
 ``Camera.project(centre)`` by this bias, which `perspective_bias` computes
 exactly from the projected conic.  It is zero for a plate parallel to the
 image plane and grows with the tilt and as the plate comes closer (largest of the
-four circles; plate centred in the view and tilted about the camera x axis):
+four circles; plate centred in the view and tilted about the camera x axis; printed by
+``python -m benchmarks.vision``):
 
 | distance | tilt 10° | tilt 20° | tilt 40° |
 |----------|----------|----------|----------|
@@ -26,8 +27,8 @@ four circles; plate centred in the view and tilted about the camera x axis):
 | 0.5 m    | 0.77 px  | 1.5 px   | 2.6 px   |
 | 1.0 m    | 0.19 px  | 0.36 px  | 0.57 px  |
 
-At the Home pose (0.5 m, facing the camera) it is 0.003 px.  Over random poses
-at 0.3-1.0 m with tilts up to 40° its median is about 0.55 px.
+Over random poses at 0.3-1.0 m with tilts up to 40° its median is about 0.6 px
+(the same benchmark).
 `qpservo.vision.estimate_marker_pose` removes it from a detection.
 """
 
@@ -302,10 +303,10 @@ def render_view(
     ``X`` to within OpenCV's 1/32 px interpolation grid.  The centre of a
     rendered circle's ellipse is offset from the projection of the circle's
     3-D centre by the perspective bias (see `perspective_bias`).
-    Takes about 0.5 ms (plate at 1 m) to 2.7 ms (at 0.3 m) at 1024×768; blur adds
-    1.5-3.5 ms and noise about 1.5 ms.  The noise is drawn from a fixed bank of standard
+    Rendering times: ``python -m benchmarks.vision`` (0.8 ms median clean, 4.5 ms with
+    blur and noise at 1024×768 on the development machine).  The noise is drawn from a fixed bank of standard
     normal samples at a random offset per frame (drawing 2.4 M fresh normals
-    costs about 35 ms here): every pixel of a frame has independent noise, but
+    would cost far more than a frame): every pixel of a frame has independent noise, but
     two frames' noise fields are shifted copies of one another.
     """
     Tcm = camera_from_marker(camera_pose, marker_pose)
@@ -336,7 +337,7 @@ def render_view(
 
 @functools.lru_cache(maxsize=2)
 def _noise_bank(n: int) -> NDArray[np.float32]:
-    """Standard normal samples shared by all frames of ``n`` values (drawing 2.4 M normals costs ~35 ms)."""
+    """Standard normal samples shared by all frames of ``n`` values (drawing 2.4 M fresh normals a frame is slow)."""
     bank = np.random.default_rng(0x5EED).standard_normal(n + _NOISE_BANK_EXTRA, dtype=np.float32)
     bank.setflags(write=False)
     return bank
