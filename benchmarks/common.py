@@ -1,4 +1,9 @@
-"""Shared pieces of the benchmarks: controller names, environment header (public API only)."""
+"""Shared pieces of the benchmarks: the controllers they know, and the environment header (public API only).
+
+A *controller* is a step solver together with the limits and terms its servo enforces: the 2016
+baseline is ``PseudoInverse("scale")`` with the velocity and position box; ``qp-daqp-acc`` is
+``QP("daqp")`` with velocity, braking position and acceleration limits; and so on (`CONTROLLERS`).
+"""
 
 from __future__ import annotations
 
@@ -6,46 +11,187 @@ import os
 import platform
 import subprocess
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 import qpservo
 from qpservo import Camera, Robot, pa10, pa10_camera
+from qpservo.limits import AccelerationLimit, FieldOfView, JointDamper, Limit, PositionLimit, VelocityLimit
 from qpservo.solvers import QP, DampedLeastSquares, PseudoInverse, StepSolver, available_backends
+from qpservo.terms import Term
 
-#: Damping of the ``dls`` controller [px/rad].
+#: Damping of the ``dls`` controllers [px/rad].
 DLS_DAMPING = 10.0
+#: Margin of the field-of-view rows of the ``*-fov`` controllers [px].
+FOV_MARGIN = 10.0
 
 BASELINE = "pinv-scale"
+ACCELERATION_BASELINE = "pinv-scale-acc"
+
+#: The 2016 limits: velocity and position.
+VELOCITY_LIMITS: tuple[Limit, ...] = (VelocityLimit(), PositionLimit())
+
+
+def acceleration_limits() -> tuple[Limit, ...]:
+    """Velocity, position with braking, and acceleration limits (the workcell's real ones)."""
+    return (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit())
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A named controller: how to make its solver, and the limits and terms of its servo.
+
+    Attributes
+    ----------
+    name
+        Its name in the benchmarks (``qp-daqp-acc``).
+    solver
+        Makes a fresh step solver.
+    limits
+        The servo's limits.
+    terms
+        The servo's terms.
+    family
+        ``"velocity"`` (the 2016 limits) or ``"acceleration"``.
+    help
+        One line for ``--help`` and the docs.
+    """
+
+    name: str
+    solver: Callable[[], StepSolver]
+    limits: tuple[Limit, ...] = VELOCITY_LIMITS
+    terms: tuple[Term, ...] = ()
+    family: str = "velocity"
+    help: str = ""
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+def _qp(backend: str) -> Callable[[], StepSolver]:
+    return lambda: QP(backend)
+
+
+def _direct_backends() -> list[str]:
+    return [b for b in available_backends() if not b.startswith("qpsolvers:")]
+
+
+def controllers() -> dict[str, Controller]:
+    """Every controller the benchmarks know on this machine, by name."""
+    out: dict[str, Controller] = {}
+
+    def add(c: Controller) -> None:
+        out[c.name] = c
+
+    add(
+        Controller(
+            "pinv-scale",
+            lambda: PseudoInverse("scale"),
+            help="the 2016 baseline: least-norm step scaled into the velocity box",
+        )
+    )
+    add(
+        Controller(
+            "pinv-clip",
+            lambda: PseudoInverse("clip"),
+            help="least-norm step clipped joint by joint to the velocity box",
+        )
+    )
+    add(
+        Controller(
+            "dls",
+            lambda: DampedLeastSquares(DLS_DAMPING),
+            help=f"damped least squares (λ = {DLS_DAMPING:g} px/rad), scaled",
+        )
+    )
+    add(
+        Controller(
+            "pinv-none", lambda: PseudoInverse("none"), help="the unsaturated least-norm step (ignores every limit)"
+        )
+    )
+    for b in _direct_backends():
+        add(Controller(f"qp-{b}", _qp(b), help=f"qpservo's QP on {b}, velocity and position limits"))
+    add(
+        Controller(
+            "pinv-scale-acc",
+            lambda: PseudoInverse("scale", acceleration=True),
+            acceleration_limits(),
+            family="acceleration",
+            help="the 2016 step, its velocity change scaled into the velocity and acceleration boxes",
+        )
+    )
+    for b in _direct_backends():
+        if b not in ("daqp", "proxqp", "osqp"):
+            continue
+        add(
+            Controller(
+                f"qp-{b}-acc",
+                _qp(b),
+                acceleration_limits(),
+                family="acceleration",
+                help=f"QP on {b}: velocity, position with braking, acceleration",
+            )
+        )
+        add(
+            Controller(
+                f"qp-{b}-acc-fov",
+                _qp(b),
+                (*acceleration_limits(), FieldOfView(margin=FOV_MARGIN)),
+                family="acceleration",
+                help=f"qp-{b}-acc plus the field of view ({FOV_MARGIN:g} px margin, soft)",
+            )
+        )
+        add(
+            Controller(
+                f"qp-{b}-acc-damp",
+                _qp(b),
+                (*acceleration_limits(), JointDamper()),
+                family="acceleration",
+                help=f"qp-{b}-acc plus joint-limit dampers",
+            )
+        )
+    return out
+
+
+@lru_cache(maxsize=1)
+def _known() -> dict[str, Controller]:
+    return controllers()
+
+
+def controller_names(family: str | None = None) -> list[str]:
+    """Controller names: all, or those of a family (``"velocity"``, ``"acceleration"``), without ``pinv-none``."""
+    return [n for n, c in _known().items() if n != "pinv-none" and (family is None or c.family == family)]
+
+
+def all_controller_names() -> list[str]:
+    """Every name `make_controller` accepts."""
+    return list(_known())
+
+
+def get_controller(name: str) -> Controller:
+    """The controller called ``name``.
+
+    Raises
+    ------
+    ValueError
+        If the name is unknown; the message lists the known ones.
+    """
+    try:
+        return _known()[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; known: {', '.join(_known())}") from None
+
+
+def make_controller(name: str) -> StepSolver:
+    """A fresh step solver for a controller name (its limits and terms: `get_controller`)."""
+    return get_controller(name).solver()
 
 
 @lru_cache(maxsize=1)
 def pa10_models() -> tuple[Robot, Camera]:
     """The built-in PA10 and its camera, built once per (worker) process."""
     return pa10(), pa10_camera()
-
-
-def controller_names() -> list[str]:
-    """Every controller the benchmarks know on this machine: baselines, then ``qp-<backend>``."""
-    names = ["pinv-scale", "pinv-clip", "dls"]
-    names += [f"qp-{b}" for b in available_backends() if not b.startswith("qpsolvers:")]
-    return names
-
-
-def make_controller(name: str) -> StepSolver:
-    """A fresh step solver for a controller name (``pinv-scale``, ``pinv-clip``, ``dls``, ``qp-<backend>``)."""
-    if name == "pinv-scale":
-        return PseudoInverse("scale")
-    if name == "pinv-clip":
-        return PseudoInverse("clip")
-    if name == "pinv-none":
-        return PseudoInverse("none")
-    if name == "dls":
-        return DampedLeastSquares(DLS_DAMPING)
-    if name.startswith("qp-"):
-        return QP(name[3:])
-    raise ValueError(f"unknown controller {name!r}; known: {', '.join(controller_names())}")
 
 
 def _git_commit() -> str:

@@ -1,12 +1,17 @@
 """Cost of one whole control step per controller, on the same recorded problems.
 
-    python -m benchmarks.step_timing [--repeat 5] [--sequence medium] [--dt 0.01] [--json PATH]
+    python -m benchmarks.step_timing [--repeat 10] [--pink] [--breakdown] [--rows K] [--gc freeze]
 
-A baseline run of the PA10 tracking 3 points records its configurations and marker poses, and the
-points' pixels are projected from them; then each recorded step is timed whole for every controller
-(kinematics and camera Jacobian, Z, bounds and the solve: ``ImageServo.step``), in rounds: each
-round runs every controller over all problems in turn, so machine noise falls on all alike. Medians and
-p99 in µs, and the ratio to the baseline measured in the same run. Optionally (``--pink``),
+A baseline run of the PA10 tracking 3 points (medium sequence, ΔT = 10 ms: the velocity bounds
+bind) records its configurations, velocities and marker poses, and the points' pixels are projected
+from them; then each recorded period is timed whole for every controller: ``ImageServo.step``, which
+computes the camera Jacobian, ``Z``, the limits' bounds and rows, the terms, and solves. Controllers
+run in rounds (each round runs every controller over all problems in turn), so machine noise falls on
+all alike; medians and p99 in µs, and the ratio to the baseline measured in the same run.
+
+``--breakdown`` times the parts of a step on the same problems (kinematics, Z and the error, limits
+and terms, the solve; bookkeeping is the rest). ``--rows K`` adds K hard field-of-view rows (the
+points kept inside the image) to every servo, to show what general rows cost. ``--pink`` adds
 pink's ``solve_ik`` on a comparable differential-IK step with the same backend and limits.
 """
 
@@ -22,54 +27,112 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import BASELINE, controller_names, environment, make_controller
-from qpservo.controller import ImageServo
-from qpservo.models import pa10, pa10_camera
+from benchmarks.common import BASELINE, controller_names, environment, get_controller
+from qpservo import ImageServo, pa10, pa10_camera, simulate
+from qpservo.limits import Constraint, FieldOfView, Limit, StepContext, bounds_from_limits
+from qpservo.measurement import marker_points_in_camera
 from qpservo.sequences import load_sequence, marker_points
-from qpservo.sim import simulate
-from qpservo.task import points_in_camera
+from qpservo.solvers import PseudoInverse
+from qpservo.task import task_matrix
+
+PARTS = ("kinematics", "Z", "limits", "solve", "bookkeeping")
 
 
-def record_problems(sequence: str, points: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Configurations ``(K, n)``, marker poses ``(K, 4, 4)`` and target ``(N, 2)`` of a baseline run."""
+class FieldOfViewRows(Limit):
+    """The first ``k`` rows of a hard field of view (margin 0): ``k`` general rows, usually inactive."""
+
+    name = "rows"
+    needs_image = True
+    trusted = True
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+        self._fov = FieldOfView(margin=0.0, soft=False)
+
+    def check(self, robot: Any, camera: Any) -> None:
+        self._fov.check(robot, camera)
+
+    def compute(self, context: StepContext) -> Constraint:
+        rows = self._fov.compute(context).rows
+        assert rows is not None
+        return Constraint(rows=rows._replace(G=rows.G[: self.k], h=rows.h[: self.k]))
+
+
+def record_problems(sequence: str, points: int, dt: float) -> dict[str, np.ndarray]:
+    """Configurations, previous velocities, marker poses, pixels and target of a baseline run."""
     robot, camera = pa10(), pa10_camera()
-    trace = simulate(robot, camera, sequence, points, solver=make_controller(BASELINE), dt=dt)
-    poses = load_sequence(sequence)
+    trace = simulate(robot, camera, sequence, points, solver=PseudoInverse("scale"), dt=dt)
+    poses = load_sequence(sequence)[: trace.steps]
     q_before = np.vstack((trace.q0[None, :], trace.q[:-1]))
+    v_before = np.vstack((np.zeros((1, robot.n)), trace.joint_velocity[:-1]))
     keep = ~trace.lost
-    return q_before[keep], poses[: trace.steps][keep], trace.target
+    pts = marker_points(points)
+    pixels = np.array(
+        [
+            camera.project(marker_points_in_camera(robot.camera_pose(q), P, pts))[0]
+            for q, P in zip(q_before[keep], poses[keep], strict=True)
+        ]
+    )
+    return {"q": q_before[keep], "v": v_before[keep], "pixels": pixels, "target": trace.target}
 
 
-StepFn = Callable[[int], object]
+StepFn = Callable[[int], Any]
 
 
-def controller_step(
-    name: str, qs: np.ndarray, poses: np.ndarray, target: np.ndarray, points: np.ndarray, *, dt: float
-) -> tuple[Callable[[], None], StepFn]:
-    """``(reset, step)`` for a controller: ``step(i)`` runs one whole control step on problem ``i``."""
+def make_servo(name: str, problems: dict[str, np.ndarray], rows: int) -> ImageServo:
+    """The servo of a controller, with ``rows`` extra field-of-view rows."""
     robot, camera = pa10(), pa10_camera()
-    servo = ImageServo(robot, camera, make_controller(name), target=target, depth=0.5)
-    # The measurement (here the exact projection) is not part of the control step: do it first.
-    pixels = []
-    for q, pose in zip(qs, poses, strict=True):
-        world = points @ pose[:3, :3].T + pose[:3, 3]
-        pixels.append(camera.project(points_in_camera(robot.camera_pose(q), world))[0])
-    kinematics = robot.camera_kinematics
+    c = get_controller(name)
+    limits = (*c.limits, FieldOfViewRows(rows)) if rows else c.limits
+    return ImageServo(robot, camera, c.solver(), target=problems["target"], depth=0.5, limits=limits, terms=c.terms)
+
+
+def servo_step(servo: ImageServo, problems: dict[str, np.ndarray], *, dt: float) -> tuple[Callable[[], None], StepFn]:
+    """``(reset, step)``: ``step(i)`` runs one whole control step on problem ``i``."""
+    qs, vs, pixels = list(problems["q"]), list(problems["v"]), list(problems["pixels"])
     step = servo.step
 
-    def one(i: int) -> object:
-        q = qs[i]
-        _, _, J = kinematics(q)
-        return step(q, pixels[i], dt=dt, jacobian=J)
+    def one(i: int) -> Any:
+        return step(qs[i], pixels[i], dt=dt, v_prev=vs[i])
 
     return servo.reset, one
+
+
+def servo_parts(servo: ImageServo, problems: dict[str, np.ndarray], *, dt: float) -> Callable[[int], list[float]]:
+    """``parts(i)``: the same step as `servo_step`, its parts timed one after the other [s]."""
+    qs, vs, pixels = list(problems["q"]), list(problems["v"]), list(problems["pixels"])
+    robot, camera = servo.robot, servo.camera
+    target = servo.target
+    intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy)
+    depths = np.full(servo.n_points, 0.5)
+    limits, terms, solve = servo.limits, servo.terms, servo.solver.solve_trusted
+    perf = time.perf_counter
+
+    def parts(i: int) -> list[float]:
+        q, uv = qs[i], pixels[i]
+        t0 = perf()
+        J = robot.camera_jacobian_unchecked(q)
+        t1 = perf()
+        Z = task_matrix(intrinsics, uv, depths, J)
+        dU = (target - uv).ravel()
+        t2 = perf()
+        ctx = StepContext.trusted(q, vs[i], dt, 0.0, uv, depths, Z, robot, camera, target, None)
+        bounds, rows, _ = bounds_from_limits(limits, ctx)
+        objective = [t.compute(ctx) for t in terms]
+        t3 = perf()
+        solve(Z, dU, bounds, rows, objective, dt)
+        t4 = perf()
+        return [t1 - t0, t2 - t1, t3 - t2, t4 - t3]
+
+    return parts
 
 
 def pink_step(qs: np.ndarray, *, dt: float, backend: str = "daqp") -> tuple[Callable[[], None], StepFn] | None:
     """``(reset, step)`` for pink's ``solve_ik`` on a camera-frame task with velocity and configuration limits."""
     try:
         import pink
-        from pink.limits import ConfigurationLimit, VelocityLimit
+        from pink.limits import ConfigurationLimit
+        from pink.limits import VelocityLimit as PinkVelocityLimit
         from pink.tasks import FrameTask
     except ImportError:
         return None
@@ -78,9 +141,9 @@ def pink_step(qs: np.ndarray, *, dt: float, backend: str = "daqp") -> tuple[Call
     data = model.createData()
     task = FrameTask(robot.camera_frame, position_cost=1.0, orientation_cost=1.0)
     task.set_target(pink.Configuration(model, data, qs[0]).get_transform_frame_to_world(robot.camera_frame))
-    limits = [ConfigurationLimit(model), VelocityLimit(model)]
+    limits = [ConfigurationLimit(model), PinkVelocityLimit(model)]
 
-    def one(i: int) -> object:
+    def one(i: int) -> Any:
         configuration = pink.Configuration(model, data, qs[i])
         return pink.solve_ik(configuration, [task], dt, solver=backend, limits=limits, safety_break=False)
 
@@ -110,14 +173,24 @@ def time_in_rounds(
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
+def backend_share(servo: ImageServo, problems: dict[str, np.ndarray], *, dt: float) -> float:
+    """Fraction of the recorded steps on which the solver called its backend (``Step.iterations > 0``)."""
+    reset, one = servo_step(servo, problems, dt=dt)
+    reset()
+    calls = sum(1 for i in range(problems["q"].shape[0]) if one(i).step.iterations > 0)
+    return calls / problems["q"].shape[0]
+
+
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.step_timing", description=__doc__.split("\n\n")[0])
     parser.add_argument("--sequence", default="medium", help="sequence the problems are recorded on (default medium)")
     parser.add_argument("--points", type=int, default=3, help="tracked points (default 3)")
     parser.add_argument("--dt", type=float, default=0.01, help="control period [s] (default 0.01: bounds bind)")
-    parser.add_argument("--repeat", type=int, default=5, help="passes over the recorded problems (default 5)")
-    parser.add_argument("--controllers", default=None, help="comma list (default: all known)")
+    parser.add_argument("--repeat", type=int, default=10, help="passes over the recorded problems (default 10)")
+    parser.add_argument("--controllers", default=None, help="comma list (default: the velocity family)")
     parser.add_argument("--pink", action="store_true", help="also time pink's solve_ik (needs the bench extra)")
+    parser.add_argument("--breakdown", action="store_true", help="also time the parts of each controller's step")
+    parser.add_argument("--rows", type=int, default=0, help="add K hard field-of-view rows to every servo (default 0)")
     parser.add_argument(
         "--gc",
         choices=("on", "freeze"),
@@ -126,6 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
     parser.add_argument("--markdown", type=Path, default=None, help="write the table as Markdown here")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
     args = parser.parse_args(argv)
     if not (np.isfinite(args.dt) and args.dt > 0):
         parser.error(f"argument --dt: expected a control period > 0 s, got {args.dt}")
@@ -133,21 +211,41 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"argument --points: expected 1, 3 or 4, got {args.points}")
     if args.repeat < 1:
         parser.error(f"argument --repeat: expected at least 1, got {args.repeat}")
-    names = args.controllers.split(",") if args.controllers else controller_names()
+    if not 0 <= args.rows <= 4 * args.points:
+        parser.error(
+            f"argument --rows: expected 0 to {4 * args.points} (the field-of-view rows of {args.points} points)"
+        )
+    names = args.controllers.split(",") if args.controllers else controller_names("velocity")
+    try:
+        for name in names:
+            get_controller(name)
+    except ValueError as exc:
+        parser.error(f"argument --controllers: {exc}")
     if BASELINE not in names:
         names = [BASELINE, *names]
-    qs, poses, target = record_problems(args.sequence, args.points, args.dt)
-    points = marker_points(args.points)
-    steps = {name: controller_step(name, qs, poses, target, points, dt=args.dt) for name in names}
+    problems = record_problems(args.sequence, args.points, args.dt)
+    count = problems["q"].shape[0]
+    servos = {name: make_servo(name, problems, args.rows) for name in names}
+    steps = {name: servo_step(s, problems, dt=args.dt) for name, s in servos.items()}
+    shares = {name: backend_share(s, problems, dt=args.dt) for name, s in servos.items()}
     if args.pink:
-        pink = pink_step(qs, dt=args.dt)
+        pink = pink_step(problems["q"], dt=args.dt)
         if pink is not None:
             steps["pink-daqp (solve_ik)"] = pink
-    time_in_rounds(steps, min(20, qs.shape[0]), 1)  # warm up
+    time_in_rounds(steps, min(20, count), 1)  # warm up
     if args.gc == "freeze":
         gc.collect()
         gc.freeze()
-    times = time_in_rounds(steps, qs.shape[0], args.repeat)
+    times = time_in_rounds(steps, count, args.repeat)
+    breakdown: dict[str, dict[str, float]] = {}
+    if args.breakdown:
+        for name, servo in servos.items():
+            servo.reset()
+            parts = servo_parts(servo, problems, dt=args.dt)
+            samples = np.array([parts(i) for _ in range(args.repeat) for i in range(count)])
+            med = np.median(samples, axis=0) * 1e6
+            total = float(np.median(times[name])) * 1e6
+            breakdown[name] = dict(zip(PARTS, [*med.tolist(), total - float(med.sum())], strict=True))
     base = float(np.median(times[BASELINE]))
     rows: list[dict[str, Any]] = []
     for name, t in times.items():
@@ -157,26 +255,41 @@ def main(argv: list[str] | None = None) -> int:
                 "controller": name,
                 "median_us": med * 1e6,
                 "p99_us": float(np.percentile(t, 99)) * 1e6,
+                "max_us": float(t.max()) * 1e6,
                 "ratio_to_baseline": med / base,
+                "backend_calls": shares.get(name),
                 "samples": int(t.size),
             }
         )
     env = environment()
+    extra = f", {args.rows} extra hard rows" if args.rows else ""
     lines = [
-        f"One whole control step (kinematics, camera Jacobian, Z, bounds, solve), {args.points} points, "
-        f"{args.sequence} sequence, ΔT = {args.dt * 1000:g} ms, {qs.shape[0]} recorded problems × {args.repeat}, "
-        f"garbage collector {args.gc}; "
-        f"qpservo {env['qpservo']}, commit {env['commit']}, Python {env['python']}, "
+        f"One whole control step (`ImageServo.step`: camera Jacobian, Z, limits, solve), {args.points} points, "
+        f"{args.sequence} sequence, ΔT = {args.dt * 1000:g} ms{extra}, {count} recorded problems × {args.repeat}, "
+        f"garbage collector {args.gc}; qpservo {env['qpservo']}, commit {env['commit']}, Python {env['python']}, "
         f"{env['machine']['platform']}, {env['machine']['cpus']} CPUs.",
         "",
-        f"| controller | median [µs] | p99 [µs] | ratio to {BASELINE} |",
-        "|---|---:|---:|---:|",
+        f"| controller | median [µs] | p99 [µs] | max [µs] | ratio to {BASELINE} | backend called |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        lines.append(f"| {r['controller']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {r['ratio_to_baseline']:.2f} |")
+        share = "" if r["backend_calls"] is None else f"{100 * r['backend_calls']:.0f} %"
+        lines.append(
+            f"| {r['controller']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {r['max_us']:.0f} | "
+            f"{r['ratio_to_baseline']:.2f} | {share} |"
+        )
+    if breakdown:
+        lines += [
+            "",
+            "Median of each part [µs] (parts timed one after the other on the same problems; bookkeeping is the rest):",
+            "",
+        ]
+        lines += ["| controller | " + " | ".join(PARTS) + " |", "|---|" + "---:|" * len(PARTS)]
+        for name, parts_us in breakdown.items():
+            lines.append(f"| {name} | " + " | ".join(f"{parts_us[p]:.1f}" for p in PARTS) + " |")
     print("\n".join(lines))
     if args.json:
-        args.json.write_text(json.dumps({"environment": env, "rows": rows}, indent=2))
+        args.json.write_text(json.dumps({"environment": env, "rows": rows, "breakdown": breakdown}, indent=2))
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text("\n".join(lines) + "\n")

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from .bounds import Bounds, joint_step_bounds, motion_time
 from .camera import Camera
-from .controller import ImageServo, ServoStep
+from .controller import DEFAULT_LIMITS, ImageServo, ServoStep
 from .errors import (
     BoundsError,
     DepthError,
     JointLimitError,
     MarkerNotFound,
+    MissingFileError,
+    ModelError,
     NonFiniteError,
     QpservoError,
     RangeError,
@@ -24,45 +26,72 @@ from .errors import (
     TimingError,
     UnknownBackendError,
 )
+from .limits import (
+    AccelerationLimit,
+    Constraint,
+    FieldOfView,
+    JointDamper,
+    Limit,
+    PositionLimit,
+    StepContext,
+    VelocityLimit,
+    make_context,
+)
+from .measurement import Measurement, MeasurementSource, ProjectedPoints
 from .models import pa10, pa10_camera
 from .robot import JointLimits, Robot
 from .sequences import MARKER_START, SEQUENCE_NAMES, load_sequence, marker_points
-from .sim import Measurement, MeasurementSource, ProjectedPoints, simulate
+from .sim import simulate
 from .solvers import (
     QP,
     DampedLeastSquares,
+    LinearInequality,
     PseudoInverse,
+    QuadraticTerm,
     Step,
     StepSolver,
     StepStatus,
     available_backends,
 )
 from .task import ImageTask, image_task, points_in_camera, report_image_jacobian, task_from_pixels
+from .terms import Posture, Term
 from .trace import SUMMARY_KEYS, Trace
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "DEFAULT_LIMITS",
     "MARKER_START",
     "QP",
     "SEQUENCE_NAMES",
     "SUMMARY_KEYS",
+    "AccelerationLimit",
     "Bounds",
     "BoundsError",
     "Camera",
+    "Constraint",
     "DampedLeastSquares",
     "DepthError",
+    "FieldOfView",
     "ImageServo",
     "ImageTask",
+    "JointDamper",
     "JointLimitError",
     "JointLimits",
+    "Limit",
+    "LinearInequality",
     "MarkerNotFound",
     "Measurement",
     "MeasurementSource",
+    "MissingFileError",
+    "ModelError",
     "NonFiniteError",
+    "PositionLimit",
+    "Posture",
     "ProjectedPoints",
     "PseudoInverse",
     "QpservoError",
+    "QuadraticTerm",
     "RangeError",
     "Robot",
     "SequenceFormatError",
@@ -70,16 +99,20 @@ __all__ = [
     "ShapeError",
     "SolverError",
     "Step",
+    "StepContext",
     "StepSolver",
     "StepStatus",
+    "Term",
     "TimingError",
     "Trace",
     "UnknownBackendError",
+    "VelocityLimit",
     "__version__",
     "available_backends",
     "image_task",
     "joint_step_bounds",
     "load_sequence",
+    "make_context",
     "marker_points",
     "motion_time",
     "pa10",

@@ -30,9 +30,11 @@ def as_float_array(
 
     ``None`` in ``shape`` accepts any length along that axis.
     """
+    if np.iscomplexobj(value):
+        raise ShapeError(f"{name}: expected real numbers{' ' + units if units else ''}, got a complex value {value!r}")
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         unit_text = f" {units}" if units else ""
         raise ShapeError(
             f"{name}: expected a numeric array of shape {_shape_text(shape)}{unit_text}, got {value!r}"

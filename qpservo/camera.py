@@ -1,22 +1,45 @@
 """Pinhole camera: projection, visibility and the point-feature interaction matrix.
 
-Points are given in the camera's optical frame: x right, y down, z forward
-(depth), in metres.  Pixels are ``(u, v)`` with ``(0, 0)`` the centre of the
-top-left pixel, u to the right and v down.
+Points are given in the camera's optical frame: x right, y down, z forward (depth), in metres.
+Pixels are ``(u, v)`` with ``(0, 0)`` the centre of the top-left pixel, u to the right and v down.
+The model has no lens distortion: give qpservo undistorted pixels (for example from OpenCV's
+``cv2.undistortPoints(..., P=K)``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from numbers import Integral, Real
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_finite_float, as_float_array
-from .errors import DepthError, RangeError, ShapeError
+from .errors import DepthError, NonFiniteError, RangeError, ShapeError
 
-__all__ = ["Camera"]
+__all__ = ["Camera", "point_interaction"]
+
+
+def _real(value: Any, name: str, units: str) -> float:
+    """A real, finite number (not a string, not a bool), or a named error."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real):
+        raise ShapeError(f"{name}: expected a number [{units}], got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise NonFiniteError(f"{name}: expected a finite number [{units}], got {out}")
+    return out
+
+
+def _pixels_count(value: Any, name: str) -> int:
+    """A whole number of pixels > 0 (an int, not a bool, not a string), or a named error."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (Integral, Real)):
+        raise ShapeError(f"{name}: expected a positive whole number of pixels, got {value!r}")
+    f = float(value)
+    if not math.isfinite(f) or f != int(f) or f <= 0:
+        raise RangeError(f"{name}: expected a positive whole number of pixels, got {value!r}")
+    return int(f)
 
 
 @dataclass(frozen=True)
@@ -26,11 +49,21 @@ class Camera:
     Parameters
     ----------
     fx, fy
-        Focal lengths [px].
+        Focal lengths [px], > 0.
     cx, cy
         Principal point [px].
     width, height
-        Image size [px].
+        Image size [px], whole numbers > 0; None for a camera without an image border (a normalised
+        camera): a point is then lost only when it is behind the camera.
+
+    Raises
+    ------
+    ShapeError
+        If a parameter is not a number (a string, a bool).
+    NonFiniteError
+        If a parameter is NaN or inf.
+    RangeError
+        If a focal length is not > 0 or an image size is not a whole number > 0.
 
     Examples
     --------
@@ -43,21 +76,22 @@ class Camera:
     fy: float
     cx: float
     cy: float
-    width: int
-    height: int
+    width: int | None
+    height: int | None
 
     def __post_init__(self) -> None:
         for name in ("fx", "fy"):
-            value = as_finite_float(getattr(self, name), name, units="px")
+            value = _real(getattr(self, name), name, "px")
             if value <= 0.0:
                 raise RangeError(f"{name}: expected a focal length > 0 px, got {value}")
+            object.__setattr__(self, name, value)
         for name in ("cx", "cy"):
-            as_finite_float(getattr(self, name), name, units="px")
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if int(value) != value or value <= 0:
-                raise ShapeError(f"{name}: expected a positive whole number of pixels, got {value!r}")
-            object.__setattr__(self, name, int(value))
+            object.__setattr__(self, name, _real(getattr(self, name), name, "px"))
+        if (self.width is None) != (self.height is None):
+            raise ShapeError("width, height: expected both image sizes [px], or both None (no image border)")
+        if self.width is not None:
+            object.__setattr__(self, "width", _pixels_count(self.width, "width"))
+            object.__setattr__(self, "height", _pixels_count(self.height, "height"))
 
     @classmethod
     def from_fov(cls, fov_y_deg: float, width: int, height: int) -> Camera:
@@ -68,14 +102,38 @@ class Camera:
         fov_y_deg
             Vertical field of view [deg], in (0, 180).
         width, height
-            Image size [px].  The principal point is the image centre
+            Image size [px], whole numbers > 0. The principal point is the image centre
             ``(width / 2, height / 2)``, as in RobWork's simulated camera.
+
+        Returns
+        -------
+        Camera
         """
-        fov = as_finite_float(fov_y_deg, "fov_y_deg", units="deg")
+        fov = _real(fov_y_deg, "fov_y_deg", "deg")
         if not 0.0 < fov < 180.0:
             raise RangeError(f"fov_y_deg: expected a field of view in (0, 180) deg, got {fov}")
-        f = (height / 2.0) / math.tan(math.radians(fov) / 2.0)
-        return cls(fx=f, fy=f, cx=width / 2.0, cy=height / 2.0, width=width, height=height)
+        w = _pixels_count(width, "width")
+        h = _pixels_count(height, "height")
+        f = (h / 2.0) / math.tan(math.radians(fov) / 2.0)
+        return cls(fx=f, fy=f, cx=w / 2.0, cy=h / 2.0, width=w, height=h)
+
+    @classmethod
+    def normalized(cls) -> Camera:
+        """The normalised camera: ``f = 1``, ``c = 0``, no image border.
+
+        Its "pixels" are normalised image coordinates ``(x/z, y/z)``, as in ViSP's and Corke's
+        examples; errors are then in those units, and no point leaves the image.
+
+        Returns
+        -------
+        Camera
+        """
+        return cls(fx=1.0, fy=1.0, cx=0.0, cy=0.0, width=None, height=None)
+
+    @property
+    def has_border(self) -> bool:
+        """Whether the camera has an image size (and so points can leave the image)."""
+        return self.width is not None
 
     @property
     def matrix(self) -> FloatArray:
@@ -127,16 +185,20 @@ class Camera:
 
         Returns
         -------
-        ``(N,)`` bool array.
+        ``(N,)`` bool array (every finite pixel, for a camera without a border).
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]", finite=False)
-        lo = -0.5 + margin
+        finite = np.asarray(np.isfinite(uv).all(axis=1))
+        if self.width is None or self.height is None:
+            return finite
+        m = as_finite_float(margin, "margin", units="px")
+        lo = -0.5 + m
         return (
-            np.isfinite(uv).all(axis=1)
+            finite
             & (uv[:, 0] >= lo)
-            & (uv[:, 0] <= self.width - 0.5 - margin)
+            & (uv[:, 0] <= self.width - 0.5 - m)
             & (uv[:, 1] >= lo)
-            & (uv[:, 1] <= self.height - 0.5 - margin)
+            & (uv[:, 1] <= self.height - 0.5 - m)
         )
 
     def visible(self, points: ArrayLike, *, margin: float = 0.0, min_depth: float = 1e-6) -> np.ndarray:
@@ -165,9 +227,8 @@ class Camera:
     def interaction_matrix(self, pixels: ArrayLike, depths: ArrayLike | float) -> FloatArray:
         """Point-feature interaction matrix in pixel units.
 
-        For a point fixed in the world and a camera moving with twist
-        ``(v, ω)`` expressed in its own optical frame, the pixel velocity is
-        ``d(u, v)/dt = L · (v, ω)``.
+        For a point fixed in the world and a camera moving with twist ``(v, ω)`` expressed in its own
+        optical frame, the pixel velocity is ``d(u, v)/dt = L · (v, ω)``.
 
         Parameters
         ----------
@@ -178,8 +239,8 @@ class Camera:
 
         Returns
         -------
-        ``(2N, 6)`` array; the first three columns in [px/m], the last three
-        in [px/rad].  Rows alternate u, v for each point.
+        ``(2N, 6)`` array; the first three columns in [px/m], the last three in [px/rad]. Rows
+        alternate u, v for each point.
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]")
         n = uv.shape[0]
@@ -192,26 +253,60 @@ class Camera:
             raise DepthError(f"depths: expected finite depths > 0 m, got {z.tolist()}")
         if (z <= 0.0).any():
             raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
-        return _interaction(self.fx, self.fy, self.cx, self.cy, uv, z)
+        return point_interaction(self.fx, self.fy, self.cx, self.cy, uv, z)
 
 
-def _interaction(fx: float, fy: float, cx: float, cy: float, uv: FloatArray, z: FloatArray) -> FloatArray:
-    """Unchecked interaction matrix; ``uv`` (N, 2) [px], ``z`` (N,) [m].
+def point_interaction(fx: float, fy: float, cx: float, cy: float, uv: FloatArray, z: FloatArray) -> FloatArray:
+    """The interaction matrix kernel, unchecked: use `Camera.interaction_matrix` for checked arguments.
 
-    For the few points of a servo task, a loop over Python floats is several times faster than
-    vectorised numpy (whose per-call overhead dominates at this size); many points go vectorised.
+    With ``x = (u − cx)/fx`` and ``y = (v − cy)/fy``, the rows of a point are
+    ``fx [−1/z, 0, x/z, x y, −(1 + x²), y]`` and ``fy [0, −1/z, y/z, 1 + y², −x y, −x]``.
+    For the few points of a servo task, Python floats are several times faster than vectorised numpy
+    (whose per-call overhead dominates at this size); many points go vectorised.
+
+    Parameters
+    ----------
+    fx, fy, cx, cy
+        Intrinsics [px].
+    uv
+        ``(N, 2)`` pixels [px].
+    z
+        ``(N,)`` depths [m], > 0.
+
+    Returns
+    -------
+    ``(2N, 6)`` array [px/m, px/rad].
     """
     n = uv.shape[0]
     if n > 16:
         return _interaction_vectorized(fx, fy, cx, cy, uv, z)
-    rows: list[tuple[float, ...]] = []
+    out: list[float] = []
+    extend = out.extend
     for (u, v), zi in zip(uv.tolist(), z.tolist(), strict=True):
-        x = (u - cx) / fx
-        y = (v - cy) / fy
+        du = u - cx  # fx · x
+        dv = v - cy  # fy · y
+        x = du / fx
+        y = dv / fy
         iz = 1.0 / zi
-        rows.append((-fx * iz, 0.0, fx * x * iz, fx * x * y, -fx * (1.0 + x * x), fx * y))
-        rows.append((0.0, -fy * iz, fy * y * iz, fy * (1.0 + y * y), -fy * x * y, -fy * x))
-    return np.array(rows)
+        extend(
+            (
+                -fx * iz,
+                0.0,
+                du * iz,
+                du * y,
+                -fx - du * x,
+                fx * y,
+                0.0,
+                -fy * iz,
+                dv * iz,
+                fy + dv * y,
+                -dv * x,
+                -fy * x,
+            )
+        )
+    L = np.array(out)
+    L.shape = (2 * n, 6)
+    return L
 
 
 def _interaction_vectorized(fx: float, fy: float, cx: float, cy: float, uv: FloatArray, z: FloatArray) -> FloatArray:

@@ -1,73 +1,120 @@
 """One control period of an image-based servo, for use in your own control loop.
 
-``ImageServo.step(q, pixels, dt=..., tau=...)`` forms the pixel error, the image Jacobian
-``Z = L · J_cam``, the step bounds for ``(dt, tau)`` and asks the solver for ``dq``. The solver object
-is kept between periods, so QP backends stay warm.
+``ImageServo.step(q, pixels, dt=..., tau=...)`` forms the pixel error and the image Jacobian
+``Z = L · J_cam`` (`qpservo.task.task_matrix`), builds the period's `StepContext`, asks each limit
+for its box and rows and each term for its objective (`qpservo.limits`, `qpservo.terms`), and asks
+the solver for ``dq``. The solver is kept between periods, so QP backends stay warm, and the servo
+remembers the velocity it commanded (for acceleration limits). Arguments are checked here, once;
+inside, the arrays the servo built flow to the limits and the solver unchecked.
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, cast
+import time
+from collections.abc import Sequence
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_float_array, matrix_fast, positive_float, vector_fast
-from .bounds import Bounds, _step_box, motion_time
-from .camera import Camera, _interaction
+from .bounds import Bounds, motion_time
+from .camera import Camera, point_interaction
 from .errors import DepthError, NonFiniteError, ShapeError
+from .limits import Limit, PositionLimit, StepContext, VelocityLimit, bounds_from_limits
 from .robot import Robot
-from .solvers.base import Step, StepSolver
-from .task import Depth, check_depth
+from .solvers.base import Step, StepSolver, StepStatus, check_deadline, count_active
+from .solvers.problem import LinearInequality, QuadraticTerm, check_constraints, check_terms
+from .task import Depth, Interaction, check_depth, check_interaction, task_matrix
+from .terms import Term
 
-__all__ = ["ImageServo", "ServoStep"]
+__all__ = ["DEFAULT_LIMITS", "ImageServo", "ServoStep"]
+
+DEFAULT_LIMITS: tuple[Limit, ...] = (VelocityLimit(), PositionLimit())
+"""The limits of a servo by default: the 2016 velocity and position box."""
+
+Deadline = float | None | Literal["auto"]
+
+_context = StepContext.trusted
 
 
 class ServoStep(NamedTuple):
-    """What one period produced.
+    """What one period produced (every array the caller's own).
 
     Attributes
     ----------
     step
-        The solver's `Step` (``step.dq`` [rad] is the command).
+        The solver's `Step` (``step.dq`` [rad] is the command; ``dq / (dt − tau)`` the velocity).
     Z
-        ``(2N, n)`` image Jacobian [px/rad].
+        ``(2M, n)`` image Jacobian [px/rad] of the M points servoed on (all N unless some were missed).
     dU
-        ``(2N,)`` commanded pixel change ``gain · (target − pixels)`` [px].
+        ``(2M,)`` commanded pixel change ``gain (target − pixels) − feedforward`` [px].
     bounds
         The step bounds used.
+    context
+        The period's `StepContext` (what the limits and terms saw).
     """
 
     step: Step
     Z: FloatArray
     dU: FloatArray
     bounds: Bounds
+    context: StepContext
+
+
+def _validated(robot: Robot, camera: Camera, items: Sequence[Any], kind: str) -> tuple[Any, ...]:
+    if isinstance(items, (Limit, Term)) or not isinstance(items, (list, tuple)):
+        raise ShapeError(f"{kind}: expected a sequence of {kind[:-1]} objects, got {type(items).__name__}")
+    for i, item in enumerate(items):
+        if not callable(getattr(item, "compute", None)):
+            raise ShapeError(f"{kind}[{i}]: expected an object with compute(context), got {item!r}")
+        check = getattr(item, "check", None)
+        if callable(check):
+            check(robot, camera)
+    return tuple(items)
 
 
 class ImageServo:
-    """An image-based servo controller: target pixels, a robot, a camera and a step solver.
+    """An image-based servo controller: target pixels, a robot, a camera, limits, terms and a solver.
 
     Parameters
     ----------
     robot
-        The arm, with its camera frame.
+        The robot, with its camera frame.
     camera
         The camera intrinsics.
     solver
         A step solver (``QP("daqp")``, ``PseudoInverse()``, ...), reused every period.
     target
-        ``(N, 2)`` target pixels [px].
+        ``(N, 2)`` target pixels [px] (N >= 1).
     gain
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
-        Depth used in the interaction matrix: a number [m], or ``"true"`` to use the depths given
-        to `step` each period.
+        Depth in the interaction matrix: a number [m] for every point, or ``"true"`` to use the
+        depths given to `step` each period.
+    limits
+        The limits each period's step must respect (`qpservo.limits`); default velocity and position.
+    terms
+        Extra objective terms (`qpservo.terms`), e.g. ``(Posture(),)``.
+    interaction
+        The interaction matrix: ``"current"`` (of the current pixels and depths), ``"desired"`` (of
+        the target pixels at ``target_depth``, constant) or ``"mean"`` (the mean of the two), as
+        ViSP's ``vpServo`` CURRENT, DESIRED and MEAN.
+    target_depth
+        The points' depths at the target [m] (a number or ``(N,)``), > 0: required for
+        ``"desired"`` and ``"mean"``.
+
+    Raises
+    ------
+    ShapeError, RangeError, DepthError
+        Naming the argument that is wrong (a target of the wrong shape, a limit that does not fit the
+        robot or camera, ``interaction="desired"`` without ``target_depth``).
 
     Notes
     -----
-    The robot's limits and the camera's intrinsics are read once, here: build a new servo after
-    changing them.
+    The robot's limits and the camera's intrinsics are read here: build a new servo after changing
+    them. Assigning ``servo.solver`` takes effect at the next period.
     """
 
     def __init__(
@@ -79,34 +126,103 @@ class ImageServo:
         target: ArrayLike,
         gain: float = 1.0,
         depth: Depth = 0.5,
+        limits: Sequence[Limit] = DEFAULT_LIMITS,
+        terms: Sequence[Term] = (),
+        interaction: Interaction = "current",
+        target_depth: float | ArrayLike | None = None,
     ) -> None:
+        if not isinstance(robot, Robot):
+            raise ShapeError(f"robot: expected a qpservo.Robot, got {type(robot).__name__}")
+        if not isinstance(camera, Camera):
+            raise ShapeError(f"camera: expected a qpservo.Camera, got {type(camera).__name__}")
         self.robot = robot
         self.camera = camera
-        self.solver = solver
         self.target = as_float_array(target, "target", (None, 2), units="[px]").copy()
         if self.target.shape[0] == 0:
             raise ShapeError("target: expected at least one point, shape (N, 2) [px] with N >= 1")
-        if not callable(getattr(solver, "solve", None)):
-            raise ShapeError(f"solver: expected a step solver with a solve(Z, dU, bounds) method, got {solver!r}")
+        self.target.flags.writeable = False
+        self.solver = solver
         self.gain = positive_float(gain, "gain", what="a gain")
         d = check_depth(depth)
-        self._fixed: FloatArray | None = None if d is None else np.full(self.target.shape[0], d)
-        # Hot-path caches: the solver's unchecked entry point (the servo builds Z, dU and the
-        # bounds itself, finite by construction) and the limits.
-        self._solve = getattr(solver, "solve_trusted", solver.solve)
-        self._limits = (robot.v_max, robot.q_min, robot.q_max)
-        self._intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy)
+        self.depth = depth
         self._n = self.target.shape[0]
+        self._fixed: FloatArray | None = None if d is None else np.full(self._n, d)
+        self.interaction: Interaction = check_interaction(interaction)
+        self._desired: FloatArray | None = None
+        if self.interaction != "current":
+            if target_depth is None:
+                raise DepthError(
+                    f'target_depth: interaction="{self.interaction}" needs the target\'s depths [m] (a number or (N,))'
+                )
+            zt = (
+                np.broadcast_to(np.asarray(target_depth, dtype=float), (self._n,))
+                if np.ndim(target_depth) == 0
+                else (as_float_array(target_depth, "target_depth", (self._n,), units="[m]"))
+            )
+            if not np.isfinite(zt).all() or (zt <= 0.0).any():
+                raise DepthError(f"target_depth: expected depths > 0 m, got {np.asarray(zt).tolist()}")
+            self._desired = camera.interaction_matrix(self.target, zt)
+        self.limits: tuple[Limit, ...] = tuple(
+            sorted(_validated(robot, camera, limits, "limits"), key=lambda lim: -int(getattr(lim, "priority", 0)))
+        )
+        self.terms: tuple[Term, ...] = _validated(robot, camera, terms, "terms")
+        self._intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy)
+        self._dims = (robot.n, robot.nq)
+        self._zero_v = np.zeros(robot.n)
+        self._zero_v.flags.writeable = False
+        self._v_prev: FloatArray = self._zero_v
+        self._trusted_user = all(getattr(t, "trusted", False) for t in (*self.limits, *self.terms))
+
+    # -- the solver, rebound on assignment ------------------------------------------------------
+    @property
+    def solver(self) -> StepSolver:
+        """The step solver; assigning a new one takes effect at the next period."""
+        return self._solver
+
+    @solver.setter
+    def solver(self, solver: StepSolver) -> None:
+        if not callable(getattr(solver, "solve", None)):
+            raise ShapeError(f"solver: expected a step solver with a solve(Z, dU, bounds) method, got {solver!r}")
+        self._solver = solver
+        trusted = getattr(solver, "solve_trusted", None)
+        if callable(trusted):
+            self._solve = trusted
+        else:
+            plain = solver.solve
+
+            def _solve(
+                Z: FloatArray,
+                dU: FloatArray,
+                bounds: Bounds,
+                constraints: Sequence[LinearInequality],
+                terms: Sequence[QuadraticTerm],
+                deadline: float | None,
+            ) -> Step:
+                return plain(Z, dU, bounds, constraints=constraints, terms=terms, deadline=deadline)
+
+            self._solve = _solve
 
     @property
     def n_points(self) -> int:
         """Number of tracked points N."""
-        return int(self.target.shape[0])
+        return int(self._n)
+
+    @property
+    def v_prev(self) -> FloatArray:
+        """``(n,)`` the joint velocity commanded in the last period [rad/s] (zeros after `reset`)."""
+        return self._v_prev.copy()
 
     def reset(self) -> None:
-        """Forget the solver's warm start (between independent runs)."""
-        self.solver.reset()
+        """Forget the solver's warm start and the last commanded velocity (between independent runs)."""
+        self._solver.reset()
+        self._v_prev = self._zero_v
 
+    def hold(self) -> None:
+        """Record that the robot held still this period (no command went out in time): the next period
+        starts from zero velocity."""
+        self._v_prev = self._zero_v
+
+    # -- one period -----------------------------------------------------------------------------
     def step(
         self,
         q: ArrayLike,
@@ -117,82 +233,237 @@ class ImageServo:
         depths: ArrayLike | None = None,
         jacobian: ArrayLike | None = None,
         feedforward: ArrayLike | None = None,
+        v_prev: ArrayLike | None = None,
+        deadline: Deadline = "auto",
     ) -> ServoStep:
         """Choose the joint step for one period.
 
         Parameters
         ----------
         q
-            ``(n,)`` current configuration [rad].
+            ``(nq,)`` current configuration [rad].
         pixels
-            ``(N, 2)`` measured pixels [px].
+            ``(N, 2)`` measured pixels [px]; a row of NaN marks a point not found this period: the
+            servo works on the others (with at least one left), else brakes (status ``lost``).
         dt
             Control period [s].
         tau
-            Compute time [s] (``dt − tau`` is left for motion).
+            Compute time [s] (``dt − tau`` is left for motion), ``0 <= tau < dt``.
         depths
             ``(N,)`` depths [m]; needed when the servo was made with ``depth="true"``.
         jacobian
             ``(6, n)`` camera Jacobian at ``q`` if already computed (else computed here).
         feedforward
-            ``(N, 2)`` predicted pixel motion over the period [px], added to the error.
+            ``(N, 2)`` predicted pixel motion of the points over the period that the robot does not
+            cause (the target's own motion) [px]: the step cancels it, ``dU = λ (target − pixels) −
+            feedforward``.
+        v_prev
+            ``(n,)`` the joint velocity at the start of the period [rad/s], if known (a real robot's
+            measurement); default the velocity this servo commanded last period.
+        deadline
+            Time budget of the solve [s]; ``"auto"`` (default): what is left of ``dt − tau`` when
+            the solve starts; None: no limit (deterministic simulations).
 
         Returns
         -------
         ServoStep
-            The step (``.step.dq`` [rad]), ``Z``, ``dU`` and the bounds.
+            The step (``.step.dq`` [rad]), ``Z``, ``dU``, the bounds and the context.
+
+        Raises
+        ------
+        ShapeError, NonFiniteError, DepthError, TimingError
+            Naming the argument that is wrong.
         """
+        t0 = time.perf_counter()
         if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf:
             span = dt - tau
         else:
             span = motion_time(dt, tau)
         robot = self.robot
-        n = robot.model.nv
-        # Fast path: right types and shapes are checked here, finiteness once on the derived Z and
-        # dU below (NaN and inf propagate into them); anything odd goes through the full, named
-        # checks so the error says which argument is wrong.
-        fast = (
+        n, nq = self._dims
+        if (
             type(q) is np.ndarray
             and q.dtype == np.float64
-            and q.shape == (n,)
+            and q.shape == (nq,)
             and type(pixels) is np.ndarray
             and pixels.dtype == np.float64
             and pixels.shape == (self._n, 2)
-            and (
-                jacobian is None
-                or (type(jacobian) is np.ndarray and jacobian.dtype == np.float64 and jacobian.shape == (6, n))
-            )
-        )
-        if fast:
+        ):
             qa, uv = cast(FloatArray, q), cast(FloatArray, pixels)
-            J = robot.camera_jacobian(qa) if jacobian is None else cast(FloatArray, jacobian)
         else:
             qa = robot.check_q(q)
-            uv = matrix_fast(pixels, "pixels", self._n, 2, units="[px]")
-            J = robot.camera_jacobian(qa) if jacobian is None else matrix_fast(jacobian, "jacobian", 6, n)
-        if self._fixed is not None:
-            z = self._fixed
+            uv = as_float_array(pixels, "pixels", (self._n, 2), units="[px]", finite=False)
+        if jacobian is None:
+            # A NaN or inf in q makes the Jacobian, and so Z, non-finite: caught below.
+            J = robot.camera_jacobian_unchecked(qa)
+        elif type(jacobian) is np.ndarray and jacobian.dtype == np.float64 and jacobian.shape == (6, n):
+            J = jacobian
+            robot.check_q(qa)
         else:
-            if depths is None:
-                raise DepthError('depths: this servo uses depth="true"; give the (N,) depths [m] each step')
-            z = vector_fast(depths, "depths", self._n, units="[m]")
-            if (z <= 0.0).any():
-                raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
-        err = self.target - uv
-        if feedforward is not None:
-            err = err + as_float_array(feedforward, "feedforward", self.target.shape, units="[px]")
-        dU = err.ravel()
+            J = matrix_fast(jacobian, "jacobian", 6, n)
+            robot.check_q(qa)
+        z = self._fixed if self._fixed is not None else self._depths(depths)
+        ff = None if feedforward is None else as_float_array(feedforward, "feedforward", (self._n, 2), units="[px]")
+        vp = self._v_prev if v_prev is None else vector_fast(v_prev, "v_prev", n, units="[rad/s]")
+        dU = (self.target - uv).ravel()
         if self.gain != 1.0:
-            dU = self.gain * dU
-        fx, fy, cx, cy = self._intrinsics
-        Z = _interaction(fx, fy, cx, cy, uv, z) @ J
-        if not math.isfinite(float(dU @ dU) + float(Z.ravel() @ Z.ravel()) + float(qa @ qa)):
-            # Something was NaN or inf: let the full checks name it.
-            robot.check_q(q)
-            matrix_fast(pixels, "pixels", self._n, 2, units="[px]")
-            if jacobian is not None:
-                matrix_fast(jacobian, "jacobian", 6, n)
-            raise NonFiniteError("Z, dU: expected finite values; the image Jacobian or error is not finite")
-        v_max, q_min, q_max = self._limits
-        bounds = _step_box(qa, q_min, q_max, v_max, span)
-        return ServoStep(self._solve(Z, dU, bounds), Z, dU, bounds)
+            dU *= self.gain
+        if ff is not None:
+            dU -= ff.ravel()
+        # The error first: a NaN or inf pixel shows there, before it can reach a matrix product.
+        finite = math.isfinite(dU.dot(dU))
+        if finite:
+            if self.interaction == "current":
+                fx, fy, cx, cy = self._intrinsics
+                Z = point_interaction(fx, fy, cx, cy, uv, z).dot(J)
+            else:
+                Z = task_matrix(self._intrinsics, uv, z, J, interaction=self.interaction, desired=self._desired)
+            flat = Z.ravel()
+            finite = math.isfinite(flat.dot(flat))
+        target = self.target
+        if not finite:
+            # NaN or inf somewhere: name it, or work on the points that were found (NaN rows).
+            robot.check_q(qa)
+            if not np.isfinite(J).all():
+                raise NonFiniteError("jacobian: expected a finite (6, n) camera Jacobian")
+            if ff is not None and not np.isfinite(ff).all():
+                raise NonFiniteError(f"feedforward: expected finite pixel motions [px], got {ff.tolist()}")
+            if np.isinf(uv).any():
+                raise NonFiniteError(
+                    f"pixels: expected finite pixels [px], or a NaN row for a point not found; got {uv.tolist()}"
+                )
+            keep = np.asarray(~np.isnan(uv).any(axis=1))
+            if not keep.any():
+                return self._brake(qa, vp, dt, float(tau), span, t0, "no point was measured (NaN pixels)")
+            if not np.isfinite(z[keep]).all():
+                raise DepthError(f"depths: expected finite depths > 0 m, got {z.tolist()}")
+            if keep.all():
+                raise NonFiniteError(
+                    "pixels, depths: the image Jacobian or error overflows float range; "
+                    f"pixels {uv.tolist()} [px] and depths {z.tolist()} [m] are too large or too small"
+                )
+            uv, z, target, ff, Z, dU = self._subset(keep, uv, z, ff, J)
+        ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self.camera, target, ff)
+        return self._solve_period(ctx, Z, dU, span, t0, deadline)
+
+    def brake(
+        self,
+        q: ArrayLike,
+        *,
+        dt: float,
+        tau: float = 0.0,
+        v_prev: ArrayLike | None = None,
+        reason: str = "",
+    ) -> ServoStep:
+        """The step for a period without a usable measurement: brake as hard as the limits allow.
+
+        The step is the point of the box nearest zero (the limits that need the image are skipped):
+        with only velocity and position limits, a full stop (as in 2016); with acceleration limits,
+        the velocity falls toward zero at the allowed rate.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` current configuration [rad].
+        dt, tau
+            Control period and compute time [s].
+        v_prev
+            ``(n,)`` joint velocity at the start of the period [rad/s]; default the last commanded.
+        reason
+            Why there is no measurement, for ``Step.message``.
+
+        Returns
+        -------
+        ServoStep
+            Status ``lost``; ``Z`` and ``dU`` have no rows.
+        """
+        t0 = time.perf_counter()
+        span = motion_time(dt, tau)
+        qa = self.robot.check_q(q)
+        vp = self._v_prev if v_prev is None else vector_fast(v_prev, "v_prev", self.robot.n, units="[rad/s]")
+        return self._brake(qa, vp, dt, float(tau), span, t0, reason)
+
+    # -- the parts of a period ------------------------------------------------------------------
+    def _depths(self, depths: ArrayLike | None) -> FloatArray:
+        if self._fixed is not None:
+            return self._fixed
+        if depths is None:
+            raise DepthError('depths: this servo uses depth="true"; give the (N,) depths [m] each step')
+        z = as_float_array(depths, "depths", (self._n,), units="[m]", finite=False)
+        if (z <= 0.0).any():
+            raise DepthError(f"depths: expected depths > 0 m (points in front of the camera), got {z.tolist()}")
+        return z
+
+    def _subset(
+        self, keep: np.ndarray, uv: FloatArray, z: FloatArray, ff: FloatArray | None, J: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None, FloatArray, FloatArray]:
+        """The task on the points that were found (``keep``)."""
+        uv = uv[keep]
+        z = z[keep]
+        if not np.isfinite(z).all():
+            raise DepthError(f"depths: expected finite depths > 0 m for the points found, got {z.tolist()}")
+        target = self.target[keep]
+        ff = None if ff is None else ff[keep]
+        rows = np.repeat(keep, 2)
+        dU = ((target - uv) * self.gain).ravel()
+        if ff is not None:
+            dU -= ff.ravel()
+        desired = None if self._desired is None else self._desired[rows]
+        Z = task_matrix(self._intrinsics, uv, z, J, interaction=self.interaction, desired=desired)
+        flat = Z.ravel()
+        if not math.isfinite(dU.dot(dU) + flat.dot(flat)):
+            raise NonFiniteError(
+                "pixels, depths: the image Jacobian or error is not finite for the points found "
+                f"(pixels {uv.tolist()}, depths {z.tolist()})"
+            )
+        return uv, z, target, ff, Z, dU
+
+    def _solve_period(
+        self, ctx: StepContext, Z: FloatArray, dU: FloatArray, span: float, t0: float, deadline: Deadline
+    ) -> ServoStep:
+        bounds, rows, relaxed = bounds_from_limits(self.limits, ctx)
+        terms: Sequence[QuadraticTerm] = [t.compute(ctx) for t in self.terms] if self.terms else ()
+        if not self._trusted_user:
+            rows = list(check_constraints(rows, ctx.robot.n))
+            terms = check_terms(list(terms), ctx.robot.n)
+        if deadline == "auto":
+            budget: float | None = max(span - (time.perf_counter() - t0), 1e-6)
+        else:
+            budget = check_deadline(deadline)
+        step = self._solve(Z, dU, bounds, rows, terms, budget)
+        if relaxed:
+            note = "; ".join(relaxed)
+            status = StepStatus.RELAXED if step.status is StepStatus.OPTIMAL else step.status
+            step = step._replace(status=status, message=f"{step.message}; {note}" if step.message else note)
+        self._v_prev = step.dq * (1.0 / span)
+        return ServoStep(step, Z, dU, bounds, ctx)
+
+    def _brake(
+        self, qa: FloatArray, vp: FloatArray, dt: float, tau: float, span: float, t0: float, reason: str
+    ) -> ServoStep:
+        n = self.robot.n
+        ctx = _context(qa, vp, dt, tau, None, None, None, self.robot, self.camera, None, None)
+        bounds, _, relaxed = bounds_from_limits(self.limits, ctx)
+        dq = bounds.clip(np.zeros(n))
+        message = reason or "no measurement"
+        if relaxed:
+            message += "; " + "; ".join(relaxed)
+        step = Step(
+            dq,
+            StepStatus.LOST,
+            time.perf_counter() - t0,
+            0.0,
+            count_active(dq, bounds.lb, bounds.ub),
+            False,
+            False,
+            0,
+            message,
+        )
+        self._v_prev = dq / span
+        return ServoStep(step, np.zeros((0, n)), np.zeros(0), bounds, ctx)
+
+    def __repr__(self) -> str:
+        return (
+            f"ImageServo({self.robot.name!r}, solver={getattr(self._solver, 'name', self._solver)!r}, "
+            f"points={self._n}, limits={list(self.limits)}, terms={list(self.terms)})"
+        )

@@ -15,6 +15,8 @@ __all__ = [
     "DepthError",
     "JointLimitError",
     "MarkerNotFound",
+    "MissingFileError",
+    "ModelError",
     "NonFiniteError",
     "QpservoError",
     "RangeError",
@@ -65,6 +67,15 @@ class UnknownBackendError(QpservoError, ValueError):
 
 class SequenceFormatError(QpservoError, ValueError):
     """A marker-motion file is malformed; the message names the file and the line."""
+
+
+class ModelError(QpservoError, ValueError):
+    """A robot model cannot be used: Pinocchio cannot read the URDF, or it lacks what qpservo needs
+    (a velocity limit on a joint, say); the message says what to pass instead."""
+
+
+class MissingFileError(QpservoError, FileNotFoundError):
+    """A file argument (a URDF, a marker-motion file) names no file; also a ``FileNotFoundError``."""
 
 
 class SolverError(QpservoError):

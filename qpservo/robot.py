@@ -1,11 +1,16 @@
-"""A robot arm over a Pinocchio model, with joint limits and a camera frame.
+"""A robot over a Pinocchio model, with joint limits and a camera frame.
 
-All kinematics come from Pinocchio; nothing here is hand-written.
+All kinematics come from Pinocchio; nothing here is hand-written. A configuration ``q`` has ``nq``
+coordinates and a motion ``dq`` (a step, a velocity) ``n = nv`` components: they differ for joints
+such as a free flyer (a pose: 7 coordinates, 6 motions) or a continuous joint (cos, sin: 2, 1), and
+``q`` moves by `Robot.integrate`, never by ``q + dq``.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import re
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -15,7 +20,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_float_array, vector_fast
-from .errors import JointLimitError, RangeError, ShapeError
+from .errors import JointLimitError, MissingFileError, ModelError, RangeError, ShapeError
 
 __all__ = ["JointLimits", "Robot"]
 
@@ -24,16 +29,23 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class JointLimits:
-    """Joint limits of an arm with ``n`` joints.
+    """Joint limits of a robot.
 
     Parameters
     ----------
     q_min, q_max
-        ``(n,)`` position limits [rad] (or [m] for prismatic joints).
+        ``(nq,)`` position limits [rad] (or [m] for prismatic joints); ``±inf`` where there is none.
     v_max
-        ``(n,)`` velocity limits [rad/s], each > 0.
+        ``(n,)`` velocity limits [rad/s], each > 0 (``inf``: no limit).
     a_max
         ``(n,)`` acceleration limits [rad/s²], each > 0 (``inf`` where unknown).
+
+    Raises
+    ------
+    ShapeError
+        If a limit is not a vector, or holds NaN.
+    RangeError
+        If ``q_min > q_max``, or a velocity or acceleration limit is not > 0.
     """
 
     q_min: FloatArray
@@ -42,50 +54,78 @@ class JointLimits:
     a_max: FloatArray
 
     def __post_init__(self) -> None:
-        n = np.asarray(self.q_min).shape[0] if np.ndim(self.q_min) == 1 else -1
         for name in ("q_min", "q_max", "v_max", "a_max"):
-            arr = np.array(as_float_array(getattr(self, name), name, (n,), units="[rad, rad/s, rad/s²]", finite=False))
+            arr = np.array(
+                as_float_array(getattr(self, name), name, (None,), units="[rad, rad/s, rad/s²]", finite=False)
+            )
             if np.isnan(arr).any():
                 raise ShapeError(f"{name}: expected numbers, got NaN in {arr.tolist()}")
             arr.flags.writeable = False
             object.__setattr__(self, name, arr)
+        if self.q_min.shape != self.q_max.shape:
+            raise ShapeError(f"q_min, q_max: expected the same length, got {self.q_min.shape} and {self.q_max.shape}")
+        if self.v_max.shape != self.a_max.shape:
+            raise ShapeError(f"v_max, a_max: expected the same length, got {self.v_max.shape} and {self.a_max.shape}")
         if (self.q_min > self.q_max).any():
             raise RangeError(
                 f"q_min, q_max: expected q_min <= q_max, got {self.q_min.tolist()} and {self.q_max.tolist()}"
             )
-        if (self.v_max <= 0).any() or not np.isfinite(self.v_max).all():
-            raise RangeError(f"v_max: expected finite velocity limits > 0 rad/s, got {self.v_max.tolist()}")
-        if (self.a_max <= 0).any():
-            raise RangeError(f"a_max: expected acceleration limits > 0 rad/s², got {self.a_max.tolist()}")
+        if not (self.v_max > 0).all():
+            raise RangeError(f"v_max: expected velocity limits > 0 rad/s (inf: none), got {self.v_max.tolist()}")
+        if not (self.a_max > 0).all():
+            raise RangeError(f"a_max: expected acceleration limits > 0 rad/s² (inf: none), got {self.a_max.tolist()}")
 
     @property
     def n(self) -> int:
-        """Number of joints."""
+        """Number of motion components (velocity limits)."""
+        return int(self.v_max.shape[0])
+
+    @property
+    def nq(self) -> int:
+        """Number of configuration coordinates (position limits)."""
         return int(self.q_min.shape[0])
 
 
+def _huge_to_inf(a: FloatArray) -> FloatArray:
+    """Pinocchio writes "no limit" as ±1.8e308 (the largest double): make it ±inf."""
+    out = np.array(a, dtype=float)
+    out[out >= 1e300] = math.inf
+    out[out <= -1e300] = -math.inf
+    return out
+
+
 class Robot:
-    """A fixed-base arm over a Pinocchio model, with limits, a home configuration and a camera frame.
+    """A robot over a Pinocchio model, with limits, a home configuration and a camera frame.
 
     Parameters
     ----------
     model
-        A Pinocchio model whose joints each have one degree of freedom (``nq == nv``).
+        A Pinocchio model.
     camera_frame
         Name of the Pinocchio frame that is the camera's optical frame (x right, y down, z forward).
     limits
         Joint limits; by default taken from the model (position and velocity) with no
         acceleration limit.
     home
-        ``(n,)`` home configuration [rad]; by default the middle of the position limits.
+        ``(nq,)`` home configuration [rad]; by default the middle of the position limits (the model's
+        neutral configuration where a joint has none).
     tool_frame
         Name of the tool frame whose pose runs record; by default the camera frame.
     name
         A name for messages and records.
 
+    Raises
+    ------
+    ShapeError
+        If a frame does not exist or the limits do not match the model.
+    JointLimitError
+        If ``home`` lies outside the position limits.
+
     Notes
     -----
     A ``Robot`` owns one ``pinocchio.Data`` workspace and is therefore not safe to share between threads.
+    Position limits apply to joints with one coordinate per motion (revolute, prismatic); a free flyer
+    or a continuous joint has none.
     """
 
     def __init__(
@@ -98,12 +138,9 @@ class Robot:
         tool_frame: str | None = None,
         name: str | None = None,
     ) -> None:
-        if model.nq != model.nv:
-            raise ShapeError(
-                f"model: expected one coordinate per degree of freedom (nq == nv), got nq={model.nq}, nv={model.nv};"
-                " continuous or free joints are not supported"
-            )
-        if not model.existFrame(camera_frame):
+        if not isinstance(model, pin.Model):
+            raise ShapeError(f"model: expected a pinocchio.Model, got {type(model).__name__}")
+        if not isinstance(camera_frame, str) or not model.existFrame(camera_frame):
             names = [f.name for f in model.frames]
             raise ShapeError(f"camera_frame: no frame named {camera_frame!r} in the model; frames are {names}")
         self.model = model
@@ -116,24 +153,55 @@ class Robot:
             raise ShapeError(f"tool_frame: no frame named {self.tool_frame!r} in the model")
         self._tool_fid = model.getFrameId(self.tool_frame)
         n = model.nv
+        self._n = int(n)
+        self._nq = int(model.nq)
+        # Velocity index -> configuration index of joints with one coordinate per motion; -1 elsewhere.
+        index = np.full(n, -1, dtype=np.int64)
+        for joint in model.joints[1:]:
+            if joint.nq == joint.nv:
+                for k in range(joint.nv):
+                    index[joint.idx_v + k] = joint.idx_q + k
+        self._q_of_v = index
+        self._simple = model.nq == n and bool((index == np.arange(n)).all())
         if limits is None:
             limits = JointLimits(
-                q_min=np.array(model.lowerPositionLimit, dtype=float),
-                q_max=np.array(model.upperPositionLimit, dtype=float),
-                v_max=np.array(model.velocityLimit, dtype=float),
+                q_min=_huge_to_inf(model.lowerPositionLimit),
+                q_max=_huge_to_inf(model.upperPositionLimit),
+                v_max=_huge_to_inf(model.velocityLimit),
                 a_max=np.full(n, np.inf),
             )
-        if limits.n != n:
-            raise ShapeError(f"limits: expected limits for {n} joints, got {limits.n}")
+        if limits.n != n or limits.nq != model.nq:
+            raise ShapeError(
+                f"limits: expected position limits for {model.nq} coordinates and velocity limits for {n} motions, "
+                f"got {limits.nq} and {limits.n}"
+            )
         self.limits = limits
+        # Position limits in motion coordinates (what a step is bounded by): ±inf where none.
+        lo = np.full(n, -math.inf)
+        hi = np.full(n, math.inf)
+        has = index >= 0
+        lo[has] = limits.q_min[index[has]]
+        hi[has] = limits.q_max[index[has]]
+        lo.flags.writeable = False
+        hi.flags.writeable = False
+        self._v_lo, self._v_hi = lo, hi
         if home is None:
-            home_arr = 0.5 * (limits.q_min + limits.q_max)
+            neutral = np.array(pin.neutral(model), dtype=float)
+            finite = np.isfinite(limits.q_min) & np.isfinite(limits.q_max)
+            home_arr = np.where(finite, 0.5 * (limits.q_min + limits.q_max), neutral)
         else:
-            home_arr = as_float_array(home, "home", (n,), units="[rad]")
-        home_arr = home_arr.copy()
+            home_arr = as_float_array(home, "home", (model.nq,), units="[rad]")
+        home_arr = np.array(home_arr, dtype=float)
         home_arr.flags.writeable = False
         self.home = home_arr
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
+        # A name per configuration coordinate, for messages: the joint's, with the coordinate's index
+        # when the joint has several (a free flyer's x, y, z, qx, ...).
+        coordinate_names = [f"q[{i}]" for i in range(model.nq)]
+        for joint, jname in zip(model.joints[1:], self.joint_names, strict=True):
+            for k in range(joint.nq):
+                coordinate_names[joint.idx_q + k] = jname if joint.nq == 1 else f"{jname}[{k}]"
+        self._coordinate_names = tuple(coordinate_names)
         self.check_within_limits(home_arr, name="home")
 
     @classmethod
@@ -156,53 +224,97 @@ class Robot:
         path
             The URDF file.
         camera_frame
-            Name of the link (or fixed-joint frame) that is the camera's optical frame.
+            Name of the link (or fixed-joint frame) that is the camera's optical frame (x right,
+            y down, z forward: not ROS's x-forward ``camera_link``; see the how-to).
         home
-            ``(n,)`` home configuration [rad].
+            ``(nq,)`` home configuration [rad].
         velocity_limits
-            ``(n,)`` [rad/s], replacing the URDF's ``velocity`` attributes.
+            ``(n,)`` [rad/s], replacing the URDF's ``velocity`` attributes (needed when it has none).
         acceleration_limits
             ``(n,)`` [rad/s²]; URDF has no field for them (default: none).
         position_limits
-            ``((n,), (n,))`` lower and upper limits [rad], replacing the URDF's.
+            ``((nq,), (nq,))`` lower and upper limits [rad], replacing the URDF's.
         tool_frame
             Name of the tool frame (default: the camera frame).
         name
             A name for messages; by default the URDF's robot name.
+
+        Returns
+        -------
+        Robot
+
+        Raises
+        ------
+        MissingFileError
+            If there is no file at ``path``.
+        ModelError
+            If Pinocchio cannot read the URDF, or a joint has no velocity limit and
+            ``velocity_limits`` is not given.
+        ShapeError
+            If ``camera_frame`` or ``tool_frame`` is not a frame of the model.
         """
+        if not isinstance(path, (str, PathLike)):
+            raise ShapeError(f"path: expected the path of a URDF file, got {path!r}")
         p = Path(path)
         if not p.is_file():
-            raise FileNotFoundError(f"path: no URDF file at {p}")
-        model = pin.buildModelFromUrdf(str(p))
+            raise MissingFileError(f"path: no URDF file at {p}")
+        text = p.read_text(encoding="utf-8", errors="replace")
+        missing_velocity = _limits_without_velocity(text)
+        if missing_velocity and velocity_limits is None:
+            raise ModelError(
+                f"path: joints {missing_velocity} of {p.name} have no velocity limit (<limit velocity=...>); "
+                "pass velocity_limits= [rad/s], one per joint"
+            )
+        if missing_velocity:
+            text = _with_placeholder_velocity(text)
+        try:
+            model = pin.buildModelFromXML(text)
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(f"path: Pinocchio could not read {p}: {exc}") from exc
         n = model.nv
-        q_min = np.array(model.lowerPositionLimit, dtype=float)
-        q_max = np.array(model.upperPositionLimit, dtype=float)
+        q_min = _huge_to_inf(model.lowerPositionLimit)
+        q_max = _huge_to_inf(model.upperPositionLimit)
         if position_limits is not None:
-            q_min = as_float_array(position_limits[0], "position_limits[0]", (n,), units="[rad]")
-            q_max = as_float_array(position_limits[1], "position_limits[1]", (n,), units="[rad]")
-        v_max = np.array(model.velocityLimit, dtype=float)
+            q_min = as_float_array(position_limits[0], "position_limits[0]", (model.nq,), units="[rad]", finite=False)
+            q_max = as_float_array(position_limits[1], "position_limits[1]", (model.nq,), units="[rad]", finite=False)
+        v_max = _huge_to_inf(model.velocityLimit)
         if velocity_limits is not None:
-            v_max = as_float_array(velocity_limits, "velocity_limits", (n,), units="[rad/s]")
+            v_max = as_float_array(velocity_limits, "velocity_limits", (n,), units="[rad/s]", finite=False)
         a_max = np.full(n, np.inf)
         if acceleration_limits is not None:
-            a_max = as_float_array(acceleration_limits, "acceleration_limits", (n,), units="[rad/s²]")
+            a_max = as_float_array(acceleration_limits, "acceleration_limits", (n,), units="[rad/s²]", finite=False)
+            if np.isnan(a_max).any() or not (a_max > 0).all():
+                raise RangeError(
+                    f"acceleration_limits: expected limits > 0 rad/s² (inf: none), got {np.asarray(a_max).tolist()}"
+                )
         limits = JointLimits(q_min=q_min, q_max=q_max, v_max=v_max, a_max=a_max)
         log.debug("loaded %s from %s: %d joints, camera frame %r", model.name, p, n, camera_frame)
         return cls(model, camera_frame=camera_frame, limits=limits, home=home, tool_frame=tool_frame, name=name)
 
     @property
     def n(self) -> int:
-        """Number of joints."""
-        return int(self.model.nv)
+        """Number of motion components (joint velocities), ``nv``."""
+        return self._n
+
+    @property
+    def nq(self) -> int:
+        """Number of configuration coordinates."""
+        return self._nq
+
+    @property
+    def simple(self) -> bool:
+        """Whether configurations and motions have the same coordinates (revolute and prismatic joints
+        only, ``nq == n``): then ``integrate(q, dq) == q + dq`` and position limits apply to every joint."""
+        return self._simple
 
     @property
     def q_min(self) -> FloatArray:
-        """``(n,)`` lower position limits [rad]."""
+        """``(nq,)`` lower position limits [rad]."""
         return self.limits.q_min
 
     @property
     def q_max(self) -> FloatArray:
-        """``(n,)`` upper position limits [rad]."""
+        """``(nq,)`` upper position limits [rad]."""
         return self.limits.q_max
 
     @property
@@ -216,57 +328,222 @@ class Robot:
         return self.limits.a_max
 
     def check_q(self, q: ArrayLike, *, name: str = "q") -> FloatArray:
-        """Return ``q`` as a finite ``(n,)`` float array, or raise ``ShapeError``/``NonFiniteError``."""
-        return vector_fast(q, name, self.model.nv, units="[rad]")
+        """A configuration, checked.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+        name
+            The argument's name for messages.
+
+        Returns
+        -------
+        ``(nq,)`` float64 array (``q`` itself if it already is one).
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            For a wrong shape, a complex or non-numeric value, NaN or inf.
+        """
+        return vector_fast(q, name, self._nq, units="[rad]")
+
+    def position_margins(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Distances to the position limits, in motion coordinates (trusted ``q``).
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+
+        Returns
+        -------
+        below, above
+            ``(n,)`` ``q − q_min`` and ``q_max − q`` [rad] per motion component (``inf`` where the
+            joint has no position limit).
+        """
+        if self._simple:
+            return q - self._v_lo, self._v_hi - q
+        qv = np.zeros(self._n)
+        has = self._q_of_v >= 0
+        qv[has] = q[self._q_of_v[has]]
+        return qv - self._v_lo, self._v_hi - qv
 
     def within_limits(self, q: ArrayLike, *, tol: float = 0.0) -> bool:
-        """Whether ``q`` lies within the position limits, widened by ``tol`` [rad]."""
+        """Whether a configuration lies within the position limits.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+        tol
+            Widening of the limits [rad].
+
+        Returns
+        -------
+        bool
+        """
         qa = self.check_q(q)
         return bool(((qa >= self.q_min - tol) & (qa <= self.q_max + tol)).all())
 
     def check_within_limits(self, q: ArrayLike, *, name: str = "q", tol: float = 0.0) -> FloatArray:
-        """Return ``q`` checked, or raise `JointLimitError` naming the joints outside."""
+        """A configuration, checked to lie within the position limits.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+        name
+            The argument's name for messages.
+        tol
+            Widening of the limits [rad].
+
+        Returns
+        -------
+        ``(nq,)`` float64 array.
+
+        Raises
+        ------
+        JointLimitError
+            Naming the joints outside.
+        """
         qa = self.check_q(q, name=name)
         out = np.flatnonzero((qa < self.q_min - tol) | (qa > self.q_max + tol))
         if out.size:
+            names = self._coordinate_names
             details = ", ".join(
-                f"{self.joint_names[i]}={qa[i]:.6g} not in [{self.q_min[i]:.6g}, {self.q_max[i]:.6g}]" for i in out
+                f"{names[i]}={qa[i]:.6g} not in [{self.q_min[i]:.6g}, {self.q_max[i]:.6g}]" for i in out
             )
             raise JointLimitError(f"{name}: expected a configuration within the position limits [rad]; {details}")
         return qa
 
-    def frame_pose(self, q: ArrayLike, frame: str) -> FloatArray:
-        """``(4, 4)`` world-from-frame transform of any named frame at ``q`` [m]."""
+    def integrate(self, q: ArrayLike, dq: ArrayLike) -> FloatArray:
+        """The configuration reached from ``q`` by the motion ``dq`` (Pinocchio's ``integrate``).
+
+        For revolute and prismatic joints this is ``q + dq``; for a free flyer, the SE(3)
+        exponential of the twist ``dq`` in the body frame.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+        dq
+            ``(n,)`` motion [rad].
+
+        Returns
+        -------
+        ``(nq,)`` array [rad].
+        """
         qa = self.check_q(q)
-        if not self.model.existFrame(frame):
+        d = vector_fast(dq, "dq", self._n, units="[rad]")
+        return pin.integrate(self.model, qa, d)
+
+    def difference(self, q0: ArrayLike, q1: ArrayLike) -> FloatArray:
+        """The motion that takes ``q0`` to ``q1`` (Pinocchio's ``difference``).
+
+        Parameters
+        ----------
+        q0, q1
+            ``(nq,)`` configurations [rad].
+
+        Returns
+        -------
+        ``(n,)`` array [rad]: ``integrate(q0, difference(q0, q1)) == q1``.
+        """
+        if self._simple:
+            return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
+        return np.array(pin.difference(self.model, self.check_q(q0, name="q0"), self.check_q(q1, name="q1")))
+
+    def frame_pose(self, q: ArrayLike, frame: str) -> FloatArray:
+        """The pose of a named frame.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+        frame
+            A frame of the model.
+
+        Returns
+        -------
+        ``(4, 4)`` world-from-frame transform [m].
+        """
+        qa = self.check_q(q)
+        if not isinstance(frame, str) or not self.model.existFrame(frame):
             raise ShapeError(f"frame: no frame named {frame!r} in the model")
         fid = self.model.getFrameId(frame)
         pin.forwardKinematics(self.model, self.data, qa)
         return np.array(pin.updateFramePlacement(self.model, self.data, fid).homogeneous)
 
     def tool_pose(self, q: ArrayLike) -> FloatArray:
-        """``(4, 4)`` world-from-tool transform at ``q`` [m]."""
+        """The tool frame's pose.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+
+        Returns
+        -------
+        ``(4, 4)`` world-from-tool transform [m].
+        """
         qa = self.check_q(q)
         pin.forwardKinematics(self.model, self.data, qa)
         return np.array(pin.updateFramePlacement(self.model, self.data, self._tool_fid).homogeneous)
 
     def camera_pose(self, q: ArrayLike) -> FloatArray:
-        """``(4, 4)`` world-from-camera transform of the optical frame at ``q`` [m]."""
+        """The optical frame's pose.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+
+        Returns
+        -------
+        ``(4, 4)`` world-from-camera transform [m].
+        """
         qa = self.check_q(q)
         pin.forwardKinematics(self.model, self.data, qa)
         return np.array(pin.updateFramePlacement(self.model, self.data, self._fid).homogeneous)
 
     def camera_jacobian(self, q: ArrayLike) -> FloatArray:
-        """``(6, n)`` Jacobian of the camera twist (v, ω) expressed in the camera frame.
+        """The camera Jacobian.
 
-        Rows 0-2 are the linear velocity of the optical centre [m/rad], rows 3-5 the
-        angular velocity [rad/rad], both in the optical frame's axes (Pinocchio's ``LOCAL``).
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
+
+        Returns
+        -------
+        ``(6, n)`` array: the camera twist (v, ω) per unit motion, rows 0-2 the linear velocity of the
+        optical centre [m/rad], rows 3-5 the angular velocity [rad/rad], both in the optical frame's
+        axes (Pinocchio's ``LOCAL``).
         """
-        qa = self.check_q(q)
-        return np.array(pin.computeFrameJacobian(self.model, self.data, qa, self._fid, pin.LOCAL))
+        return self.camera_jacobian_unchecked(self.check_q(q))
+
+    def camera_jacobian_unchecked(self, q: FloatArray) -> FloatArray:
+        """`camera_jacobian` for a ``q`` the caller has checked (a float64 ``(nq,)`` array): the hot path.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad], finite.
+
+        Returns
+        -------
+        ``(6, n)`` array, as `camera_jacobian`.
+        """
+        return pin.computeFrameJacobian(self.model, self.data, q, self._fid, pin.LOCAL)
 
     def camera_kinematics(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Camera pose and Jacobian from one kinematics pass (the hot path of a control step).
+        """Camera pose and Jacobian from one kinematics pass (the hot path of a simulated step).
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration [rad].
 
         Returns
         -------
@@ -284,4 +561,23 @@ class Robot:
         return M.rotation, M.translation, J
 
     def __repr__(self) -> str:
-        return f"Robot({self.name!r}, n={self.n}, camera_frame={self.camera_frame!r})"
+        dims = f"n={self.n}" if self.nq == self.n else f"nq={self.nq}, n={self.n}"
+        return f"Robot({self.name!r}, {dims}, camera_frame={self.camera_frame!r})"
+
+
+_LIMIT_TAG = re.compile(r"<joint\b[^>]*\bname\s*=\s*\"([^\"]*)\"[^>]*>(.*?)</joint>", re.DOTALL)
+
+
+def _limits_without_velocity(text: str) -> list[str]:
+    """Names of the URDF's joints whose ``<limit>`` tag has no ``velocity`` attribute."""
+    out = []
+    for name, body in _LIMIT_TAG.findall(text):
+        for tag in re.findall(r"<limit\b[^>]*>", body):
+            if "velocity" not in tag:
+                out.append(name)
+    return out
+
+
+def _with_placeholder_velocity(text: str) -> str:
+    """The URDF with ``velocity="1"`` added to limit tags without one (velocity_limits= replaces them)."""
+    return re.sub(r"<limit\b(?![^>]*velocity)", '<limit velocity="1"', text)

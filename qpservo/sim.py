@@ -1,10 +1,11 @@
 """The closed servo loop of the 2016 experiments, for any step solver.
 
-Each step k: move the marker to pose k, measure the tracked points' pixels, form the error
-``dU = gain · (target − pixels)`` and ``Z``, get the step bounds for ``(dt, tau)``, solve, and apply
-``dq`` to a kinematic robot. The loop is the same for every solver, so runs differ only in the
-solver. Measurement (projection here; rendering and detection in `qpservo.vision`) and a target
-motion estimate (feed-forward) plug in through small protocols.
+Each step k: move the marker to pose k, measure the tracked points' pixels, and let an
+`ImageServo` choose ``dq`` (pixel error, ``Z``, the limits' bounds, the solve); the robot moves by
+``Robot.integrate(q, dq)``. The loop is the same for every solver, so runs differ only in the solver
+(and the limits and terms given). A step without a usable measurement brakes as the limits allow.
+Measurement (projection here; rendering and detection in `qpservo.vision`) and a target motion
+estimate (feed-forward) plug in through small protocols.
 """
 
 from __future__ import annotations
@@ -12,9 +13,10 @@ from __future__ import annotations
 import gc
 import time
 from collections import deque
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from os import PathLike
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,12 +24,15 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
 from .bounds import motion_time
 from .camera import Camera
-from .controller import ImageServo
+from .controller import DEFAULT_LIMITS, ImageServo, ServoStep
 from .errors import DepthError, RangeError, ShapeError, TimingError
+from .limits import Limit
+from .measurement import Measurement, MeasurementSource, ProjectedPoints
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
 from .solvers.base import StepSolver
-from .task import Depth, check_depth
+from .task import Depth, Interaction, check_depth
+from .terms import Term
 from .trace import Trace
 
 __all__ = ["Measurement", "MeasurementSource", "ProjectedPoints", "TargetMotionEstimate", "simulate"]
@@ -39,95 +44,8 @@ Tau = float | Literal["measured"]
 _TAIL_FLOOR = 3e-4
 
 
-@dataclass(frozen=True, slots=True)
-class Measurement:
-    """What a measurement source saw at one step.
-
-    Attributes
-    ----------
-    pixels
-        ``(N, 2)`` measured pixels [px], or None when the points were not found.
-    depths
-        ``(N,)`` true depths [m] where the source knows them (projection), else None.
-    elapsed
-        Time spent measuring [s] (detection time); part of tau when tau is measured.
-    reason
-        Why the points were not found, or why ``pixels`` are a prediction (empty when measured).
-    predicted
-        ``pixels`` are a prediction standing in for a missed measurement: the loop acts on them
-        and the trace counts the step as lost.
-    truth
-        ``(N, 2)`` where the points really are [px], if the source knows it (a simulation does):
-        the trace records the tracking error from these, so a detector's own error does not hide
-        or inflate it. None: the error is taken from ``pixels``.
-    """
-
-    pixels: FloatArray | None
-    depths: FloatArray | None
-    elapsed: float = 0.0
-    reason: str = ""
-    predicted: bool = False
-    truth: FloatArray | None = None
-
-
-class MeasurementSource(Protocol):
-    """Gives the tracked points' pixels for a camera pose and a marker pose."""
-
-    def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
-        """Measure ``points`` ``(N, 3)`` [m, Marker frame] on the marker at ``marker_pose`` (4, 4)
-        as seen from ``camera_pose`` (4, 4, world-from-optical-frame)."""
-        ...
-
-    def reset(self) -> None:
-        """Forget state between runs (tracking windows, last detection)."""
-        ...
-
-
-#: Smallest depth [m] at which a point counts as in front of the camera (as `Camera.visible`).
-_MIN_DEPTH = 1e-6
-
-
-def marker_points_in_camera(camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> FloatArray:
-    """``(N, 3)`` points given in the Marker frame, expressed in the optical frame [m] (unchecked)."""
-    world = points @ marker_pose[:3, :3].T + marker_pose[:3, 3]
-    return (world - camera_pose[:3, 3]) @ camera_pose[:3, :3]
-
-
-class ProjectedPoints:
-    """The exact projection of the points (the 2016 simulation's measurement).
-
-    Parameters
-    ----------
-    camera
-        The camera intrinsics.
-    margin
-        A point closer than this to the image border [px], or behind the camera, is lost.
-    """
-
-    def __init__(self, camera: Camera, *, margin: float = 0.0) -> None:
-        self.camera = camera
-        self.margin = float(margin)
-
-    def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
-        """Project ``points`` (N, 3) [m, Marker frame]; lost if any is outside the image or behind."""
-        pc = marker_points_in_camera(camera_pose, marker_pose, points)
-        behind = pc[:, 2] <= _MIN_DEPTH
-        if behind.any():
-            bad = np.flatnonzero(behind).tolist()
-            return Measurement(None, None, reason=f"points {bad} behind the camera")
-        uv, z = self.camera.project(pc)
-        inside = self.camera.in_image(uv, margin=self.margin)
-        if not inside.all():
-            bad = np.flatnonzero(~inside).tolist()
-            return Measurement(None, None, reason=f"points {bad} outside the image")
-        return Measurement(uv, z)
-
-    def reset(self) -> None:
-        """No state."""
-
-
 class TargetMotionEstimate(Protocol):
-    """Predicts the points' pixel motion over the next period (feed-forward); added to the error."""
+    """Predicts the points' pixel motion over the next period not caused by the robot (feed-forward)."""
 
     def predict(self, k: int, pixels: FloatArray) -> FloatArray:
         """``(N, 2)`` predicted pixel motion [px] at step ``k`` from the measured ``pixels`` (N, 2)."""
@@ -138,22 +56,229 @@ class TargetMotionEstimate(Protocol):
         ...
 
 
-def _resolve_sequence(sequence: str | PathLike[str] | ArrayLike) -> tuple[FloatArray, str]:
+def _resolve_sequence(sequence: str | PathLike[str] | ArrayLike, max_steps: int | None) -> tuple[FloatArray, str]:
     if isinstance(sequence, (str, PathLike)):
-        return load_sequence(sequence), str(sequence)
-    poses = as_float_array(sequence, "sequence", (None, 4, 4), units="[m] (world-from-marker poses)")
-    if poses.shape[0] == 0:
-        raise ShapeError("sequence: expected at least one pose")
-    R = poses[:, :3, :3]
-    orthonormal = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2)) < 1e-6
-    proper = np.linalg.det(R) > 0.0
-    bottom = np.abs(poses[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) < 1e-12
-    bad = np.flatnonzero(~(orthonormal & proper & bottom))
-    if bad.size:
-        raise ShapeError(
-            f"sequence: expected rigid (4, 4) poses [R p; 0 0 0 1] with R a rotation; poses {bad[:10].tolist()} are not"
-        )
-    return poses, "array"
+        poses, name = load_sequence(sequence), str(sequence)
+    else:
+        arr = np.asarray(sequence, dtype=object) if not isinstance(sequence, np.ndarray) else sequence
+        if np.ndim(arr) == 2:
+            pose = as_float_array(sequence, "sequence", (4, 4), units="[m] (a world-from-marker pose)")
+            if max_steps is None:
+                raise ShapeError("sequence: a single (4, 4) pose (a static scene) needs max_steps= (how many steps)")
+            poses, name = np.repeat(pose[None], max_steps, axis=0), "static"
+        else:
+            poses = as_float_array(sequence, "sequence", (None, 4, 4), units="[m] (world-from-marker poses)")
+            name = "array"
+        if poses.shape[0] == 0:
+            raise ShapeError("sequence: expected at least one pose")
+        R = poses[:, :3, :3]
+        orthonormal = np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3)).max(axis=(1, 2)) < 1e-6
+        proper = np.linalg.det(R) > 0.0
+        bottom = np.abs(poses[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) < 1e-12
+        bad = np.flatnonzero(~(orthonormal & proper & bottom))
+        if bad.size:
+            raise ShapeError(
+                "sequence: expected rigid (4, 4) poses [R p; 0 0 0 1] with R a rotation; "
+                f"poses {bad[:10].tolist()} are not"
+            )
+    if max_steps is not None:
+        poses = poses[:max_steps]
+    return poses, name
+
+
+def _check_max_steps(max_steps: Any) -> int | None:
+    if max_steps is None:
+        return None
+    whole = isinstance(max_steps, (int, np.integer)) or (
+        isinstance(max_steps, (float, np.floating)) and float(max_steps).is_integer()
+    )
+    if isinstance(max_steps, bool) or not whole:
+        raise RangeError(f"max_steps: expected a whole number of steps >= 1, got {max_steps!r}")
+    if max_steps < 1:
+        raise RangeError(f"max_steps: expected a whole number of steps >= 1, got {max_steps!r}")
+    return int(max_steps)
+
+
+@dataclass
+class _Log:
+    """The per-step records of a run, filled by `_loop`."""
+
+    K: int
+    nq: int
+    n: int
+    n_pts: int
+    q: FloatArray = field(init=False)
+    dq: FloatArray = field(init=False)
+    span: FloatArray = field(init=False)
+    errors: FloatArray = field(init=False)
+    pixels: FloatArray = field(init=False)
+    tau: FloatArray = field(init=False)
+    solve: FloatArray = field(init=False)
+    status: np.ndarray = field(init=False)
+    active: np.ndarray = field(init=False)
+    lost: np.ndarray = field(init=False)
+    slack: FloatArray = field(init=False)
+    iterations: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        K = self.K
+        self.q = np.empty((K, self.nq))
+        self.dq = np.zeros((K, self.n))
+        self.span = np.zeros(K)
+        self.errors = np.full((K, self.n_pts), np.nan)
+        self.pixels = np.full((K, self.n_pts, 2), np.nan)
+        self.tau = np.zeros(K)
+        self.solve = np.zeros(K)
+        self.status = np.empty(K, dtype=object)
+        self.active = np.zeros(K, dtype=np.int64)
+        self.lost = np.zeros(K, dtype=bool)
+        self.slack = np.zeros(K)
+        self.iterations = np.zeros(K, dtype=np.int64)
+
+
+@dataclass
+class _Run:
+    """A prepared run: everything `_loop` needs."""
+
+    robot: Robot
+    servo: ImageServo
+    source: MeasurementSource
+    feedforward: TargetMotionEstimate | None
+    poses: FloatArray
+    points: FloatArray
+    q0: FloatArray
+    dt: float
+    tau_model: float
+    measured_tau: bool
+    needs_depths: bool
+    deadline: float | Literal["auto"] | None
+
+
+def _sanitised(m: Measurement) -> tuple[FloatArray | None, str]:
+    """The measurement's pixels with non-finite rows as NaN (points not found), or None if none is usable."""
+    uv = m.pixels
+    if uv is None:
+        return None, m.reason or "not measured"
+    arr = np.asarray(uv, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        return None, f"measurement returned pixels of shape {arr.shape}"
+    bad = ~np.isfinite(arr).all(axis=1)
+    if bad.all():
+        return None, m.reason or "measurement returned no finite pixel"
+    if bad.any():
+        arr = arr.copy()
+        arr[bad] = np.nan
+    return arr, ""
+
+
+def _loop(run: _Run, log: _Log) -> None:
+    """Run the steps, filling ``log``."""
+    robot, servo, source, d = run.robot, run.servo, run.source, run.dt
+    target = servo.target
+    q = run.q0.copy()
+    T = np.eye(4)
+    recent_tails: deque[float] = deque(maxlen=20)
+    last_depths: FloatArray | None = None
+    for k in range(log.K):
+        t0 = time.perf_counter()
+        R, t, J = robot.camera_kinematics(q)
+        T[:3, :3], T[:3, 3] = R, t
+        tm = time.perf_counter()
+        m = source.measure(T, run.poses[k], run.points)
+        # The source's own wall time (a simulated camera renders here) is replaced by the time it
+        # reports for the measurement itself (detection), so tau counts what a real loop would.
+        t0 += time.perf_counter() - tm
+        uv, reason = _sanitised(m)
+        depths = m.depths
+        if uv is not None and run.needs_depths:
+            if depths is None and m.predicted:
+                depths = last_depths
+            if depths is None:
+                if not m.predicted and k == 0:
+                    raise DepthError('depth: "true" needs a measurement source that reports depths; give a number [m]')
+                uv, reason = None, "no depths for the prediction"
+            elif not m.predicted:
+                last_depths = np.asarray(depths, dtype=float)
+        if uv is not None:
+            log.pixels[k] = uv
+            if m.predicted:
+                log.lost[k] = True
+            else:
+                seen = uv if m.truth is None else np.asarray(m.truth, dtype=float)
+                diff = target - seen
+                log.errors[k] = np.hypot(diff[:, 0], diff[:, 1])
+        else:
+            log.lost[k] = True
+        so_far = time.perf_counter() - t0 + m.elapsed
+        if run.measured_tau:
+            # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of a
+            # step (solve and bookkeeping) so the step's actual time does not exceed the estimate; at
+            # least 1 ms until 10 steps are known (the first solves set workspaces up).
+            least = _TAIL_FLOOR if len(recent_tails) >= 10 else 1e-3
+            tau_est = so_far + max(1.5 * max(recent_tails, default=0.0), least)
+            if tau_est >= d:
+                log.status[k] = "overrun"
+                log.tau[k] = tau_est
+                log.q[k] = q
+                servo.hold()
+                continue
+        else:
+            tau_est = run.tau_model
+        out: ServoStep
+        if uv is None:
+            out = servo.brake(q, dt=d, tau=tau_est, reason=reason)
+        else:
+            ff = None if run.feedforward is None else run.feedforward.predict(k, uv)
+            out = servo.step(q, uv, dt=d, tau=tau_est, depths=depths, jacobian=J, feedforward=ff, deadline=run.deadline)
+        step = out.step
+        q = robot.integrate(q, step.dq)
+        log.q[k] = q
+        log.dq[k] = step.dq
+        log.solve[k] = step.solve_time
+        log.status[k] = "predicted" if m.predicted and uv is not None else step.status.value
+        log.active[k] = step.active_bounds
+        log.slack[k] = step.slack
+        log.iterations[k] = step.iterations
+        if run.measured_tau:
+            log.tau[k] = time.perf_counter() - t0 + m.elapsed
+            recent_tails.append(log.tau[k] - so_far)
+        else:
+            log.tau[k] = run.tau_model
+
+
+def _trace(run: _Run, log: _Log, params: dict[str, Any]) -> Trace:
+    robot, d = run.robot, run.dt
+    tool = np.empty((log.K, 6))
+    for k in range(log.K):
+        P = robot.tool_pose(log.q[k])
+        tool[k, :3] = P[:3, 3]
+        tool[k, 3:] = rpy_from_rotation(P[:3, :3])
+    span = d - log.tau
+    velocity = np.divide(log.dq, span[:, None], out=np.zeros_like(log.dq), where=span[:, None] > 0.0)
+    return Trace(
+        t=np.arange(log.K, dtype=np.float64) * d,
+        q=log.q,
+        dq=log.dq,
+        joint_velocity=velocity,
+        tool_pose=tool,
+        errors=log.errors,
+        pixels=log.pixels,
+        target=np.array(run.servo.target),
+        tau=log.tau,
+        solve_time=log.solve,
+        status=log.status.astype(str),
+        active_bounds=log.active,
+        lost=log.lost,
+        q0=run.q0.copy(),
+        v_max=np.array(robot.v_max),
+        q_min=np.array(robot.q_min),
+        q_max=np.array(robot.q_max),
+        dt=d,
+        params=params,
+        a_max=np.array(robot.a_max),
+        slack=log.slack,
+        iterations=log.iterations,
+    )
 
 
 def simulate(
@@ -169,8 +294,14 @@ def simulate(
     depth: Depth = 0.5,
     q0: ArrayLike | None = None,
     marker_start: ArrayLike | None = None,
+    target: ArrayLike | None = None,
     measurement: MeasurementSource | None = None,
     feedforward: TargetMotionEstimate | None = None,
+    limits: Sequence[Limit] = DEFAULT_LIMITS,
+    terms: Sequence[Term] = (),
+    interaction: Interaction = "current",
+    target_depth: float | ArrayLike | None = None,
+    deadline: float | None = None,
     max_steps: int | None = None,
 ) -> Trace:
     """Run the servo loop along a marker sequence.
@@ -178,9 +309,10 @@ def simulate(
     Parameters
     ----------
     robot, camera
-        The arm (kinematic: ``q ← q + dq``) and its camera.
+        The robot (kinematic: ``q ← integrate(q, dq)``) and its camera.
     sequence
-        ``"slow"``, ``"medium"``, ``"fast"``, a motion file's path, or ``(K, 4, 4)`` marker poses.
+        ``"slow"``, ``"medium"``, ``"fast"``, a motion file's path, ``(K, 4, 4)`` marker poses, or one
+        ``(4, 4)`` pose (a static scene, repeated ``max_steps`` times).
     points
         ``1``, ``3``, ``4`` or ``(N, 3)`` points in the Marker frame [m] (`marker_points`).
     solver
@@ -203,12 +335,22 @@ def simulate(
         Start configuration [rad]; default ``robot.home``. Must lie within the limits.
     marker_start
         ``(4, 4)`` marker pose defining the target pixels; default the workcell's starting pose.
+    target
+        ``(N, 2)`` target pixels [px], given directly; default the points' projection from ``q0``
+        with the marker at ``marker_start`` (as in 2016).
     measurement
         Measurement source; default `ProjectedPoints`.
     feedforward
-        Target motion estimate added to the error; default none.
+        Target motion estimate, cancelled by the step; default none.
+    limits, terms
+        The servo's limits and objective terms (`ImageServo`); default velocity and position limits.
+    interaction, target_depth
+        The interaction matrix choice and the target's depths (`ImageServo`).
+    deadline
+        Time budget of each solve [s]; default None (no limit: runs with modelled tau are
+        deterministic). With ``tau="measured"`` the default is what is left of the period.
     max_steps
-        Stop after this many steps.
+        Stop after this many steps (a whole number >= 1).
 
     Returns
     -------
@@ -221,14 +363,77 @@ def simulate(
         If ``dt <= tau`` (modelled) or ``dt <= 0``.
     JointLimitError
         If ``q0`` is outside the position limits.
+    ShapeError
+        If the points are not visible at the start (without ``target``), or an argument has the wrong
+        shape.
     """
-    poses, seq_name = _resolve_sequence(sequence)
-    if max_steps is not None:
-        if int(max_steps) != max_steps or max_steps < 1:
-            raise RangeError(f"max_steps: expected a whole number of steps >= 1, got {max_steps!r}")
-        poses = poses[: int(max_steps)]
+    run, params = _prepare(
+        robot,
+        camera,
+        sequence,
+        points,
+        solver=solver,
+        dt=dt,
+        tau=tau,
+        gain=gain,
+        depth=depth,
+        q0=q0,
+        marker_start=marker_start,
+        target=target,
+        measurement=measurement,
+        feedforward=feedforward,
+        limits=limits,
+        terms=terms,
+        interaction=interaction,
+        target_depth=target_depth,
+        deadline=deadline,
+        max_steps=max_steps,
+    )
+    log = _Log(run.poses.shape[0], robot.nq, robot.n, run.points.shape[0])
+    # With tau measured, a garbage collection inside a step would land in that step's time: pause
+    # the collector for the run (reference counting still frees everything the loop drops).
+    paused = run.measured_tau and gc.isenabled()
+    if paused:
+        gc.disable()
+    try:
+        _loop(run, log)
+    finally:
+        if paused:
+            gc.enable()
+    return _trace(run, log, params)
+
+
+def _prepare(
+    robot: Robot,
+    camera: Camera,
+    sequence: str | PathLike[str] | ArrayLike,
+    points: int | ArrayLike,
+    *,
+    solver: StepSolver,
+    dt: float,
+    tau: Tau,
+    gain: float,
+    depth: Depth,
+    q0: ArrayLike | None,
+    marker_start: ArrayLike | None,
+    target: ArrayLike | None,
+    measurement: MeasurementSource | None,
+    feedforward: TargetMotionEstimate | None,
+    limits: Sequence[Limit],
+    terms: Sequence[Term],
+    interaction: Interaction,
+    target_depth: float | ArrayLike | None,
+    deadline: float | None,
+    max_steps: int | None,
+) -> tuple[_Run, dict[str, Any]]:
+    """Check the arguments and build the servo and the run."""
+    if not isinstance(robot, Robot):
+        raise ShapeError(f"robot: expected a qpservo.Robot, got {type(robot).__name__}")
+    if not isinstance(camera, Camera):
+        raise ShapeError(f"camera: expected a qpservo.Camera, got {type(camera).__name__}")
+    steps = _check_max_steps(max_steps)
+    poses, seq_name = _resolve_sequence(sequence, steps)
     pts = marker_points(points)
-    n_pts = pts.shape[0]
     d = as_finite_float(dt, "dt", units="s")
     measured_tau = isinstance(tau, str)
     if measured_tau and tau != "measured":
@@ -238,129 +443,74 @@ def simulate(
     lam = positive_float(gain, "gain", what="a gain")
     fixed_depth = check_depth(depth)
     q = robot.check_within_limits(robot.home if q0 is None else q0, name="q0").copy()
-    start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))
-    source: MeasurementSource = ProjectedPoints(camera) if measurement is None else measurement
+    if measurement is None:
+        source: MeasurementSource = ProjectedPoints(camera)
+    elif callable(getattr(measurement, "measure", None)) and callable(getattr(measurement, "reset", None)):
+        source = measurement
+    else:
+        raise ShapeError(f"measurement: expected a source with measure() and reset() methods, got {measurement!r}")
+    if feedforward is not None and not (
+        callable(getattr(feedforward, "predict", None)) and callable(getattr(feedforward, "reset", None))
+    ):
+        raise ShapeError(f"feedforward: expected an estimate with predict() and reset() methods, got {feedforward!r}")
+    if not callable(getattr(solver, "solve", None)) or not callable(getattr(solver, "reset", None)):
+        raise ShapeError(f"solver: expected a step solver with solve() and reset() methods, got {solver!r}")
     source.reset()
-    solver.reset()
     if feedforward is not None:
         feedforward.reset()
-
-    R, t, _ = robot.camera_kinematics(q)
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, t
-    first = source.measure(T, start, pts)
-    if first.pixels is None:
-        raise ShapeError(f"marker_start: the points are not visible from q0 ({first.reason})")
-    servo = ImageServo(robot, camera, solver, target=first.pixels, gain=lam, depth=depth)
-    target = servo.target
-
-    K, n = poses.shape[0], robot.n
-    q_log = np.empty((K, n))
-    dq_log = np.zeros((K, n))
-    errors = np.full((K, n_pts), np.nan)
-    pixels_log = np.full((K, n_pts, 2), np.nan)
-    tau_log = np.zeros(K)
-    solve_log = np.zeros(K)
-    status = np.empty(K, dtype=object)
-    active = np.zeros(K, dtype=np.int64)
-    lost = np.zeros(K, dtype=bool)
-    recent_tails: deque[float] = deque(maxlen=20)
-    # With tau measured, a garbage collection inside a step would land in that step's time: pause
-    # the collector for the run (reference counting still frees everything the loop drops).
-    paused = measured_tau and gc.isenabled()
-    if paused:
-        gc.disable()
-    try:
-        for k in range(K):
-            t0 = time.perf_counter()
-            R, t, J = robot.camera_kinematics(q)
-            T[:3, :3], T[:3, 3] = R, t
-            tm = time.perf_counter()
-            m = source.measure(T, poses[k], pts)
-            # The source's own wall time (a simulated camera renders here) is replaced by the time it
-            # reports for the measurement itself (detection), so tau counts what a real loop would.
-            t0 += time.perf_counter() - tm
-            q_log[k] = q
-            if m.pixels is None:
-                lost[k] = True
-                status[k] = "lost"
-                tau_log[k] = (time.perf_counter() - t0 + m.elapsed) if measured_tau else tau_model
-                continue
-            uv = m.pixels
-            pixels_log[k] = uv
-            if m.predicted:
-                lost[k] = True
-            else:
-                seen = uv if m.truth is None else m.truth
-                diff = target - seen
-                errors[k] = np.hypot(diff[:, 0], diff[:, 1])
-            if fixed_depth is None and m.depths is None:
-                raise DepthError('depth: "true" needs a measurement source that reports depths; give a number [m]')
-            ff = None if feedforward is None else feedforward.predict(k, uv)
-            if measured_tau:
-                # The bounds must be set before the solve: budget 1.5 × the slowest recent remainder of
-                # a step (solve and bookkeeping) so the step's actual time does not exceed the estimate;
-                # at least 1 ms until 10 steps are known (the first solves set workspaces up).
-                so_far = time.perf_counter() - t0 + m.elapsed
-                least = _TAIL_FLOOR if len(recent_tails) >= 10 else 1e-3
-                tau_est = so_far + max(1.5 * max(recent_tails, default=0.0), least)
-                if tau_est >= d:
-                    status[k] = "overrun"
-                    tau_log[k] = tau_est
-                    continue
-            else:
-                tau_est = tau_model
-            out = servo.step(q, uv, dt=d, tau=tau_est, depths=m.depths, jacobian=J, feedforward=ff)
-            step = out.step
-            q = q + step.dq
-            q_log[k] = q
-            dq_log[k] = step.dq
-            solve_log[k] = step.solve_time
-            status[k] = "predicted" if m.predicted else step.status.value
-            active[k] = step.active_bounds
-            if measured_tau:
-                tau_log[k] = time.perf_counter() - t0 + m.elapsed
-                recent_tails.append(tau_log[k] - so_far)
-            else:
-                tau_log[k] = tau_model
-    finally:
-        if paused:
-            gc.enable()
-
-    tool = np.empty((K, 6))
-    for k in range(K):
-        P = robot.tool_pose(q_log[k])
-        tool[k, :3] = P[:3, 3]
-        tool[k, 3:] = rpy_from_rotation(P[:3, :3])
-    span = d - tau_log
+    if target is None:
+        start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))
+        R, t, _ = robot.camera_kinematics(q)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        first = source.measure(T, start, pts)
+        uv, reason = _sanitised(first)
+        if uv is None or np.isnan(uv).any():
+            raise ShapeError(f"marker_start: the points are not visible from q0 ({reason or 'some not found'})")
+        goal = uv
+    else:
+        goal = as_float_array(target, "target", (pts.shape[0], 2), units="[px]")
+    servo = ImageServo(
+        robot,
+        camera,
+        solver,
+        target=goal,
+        gain=lam,
+        depth=depth,
+        limits=limits,
+        terms=terms,
+        interaction=interaction,
+        target_depth=target_depth,
+    )
+    servo.reset()
+    run_deadline: float | Literal["auto"] | None = deadline
+    if deadline is None and measured_tau:
+        run_deadline = "auto"
+    run = _Run(
+        robot=robot,
+        servo=servo,
+        source=source,
+        feedforward=feedforward,
+        poses=poses,
+        points=pts,
+        q0=q,
+        dt=d,
+        tau_model=tau_model,
+        measured_tau=measured_tau,
+        needs_depths=fixed_depth is None,
+        deadline=run_deadline,
+    )
     params = {
         "robot": robot.name,
         "sequence": seq_name,
-        "points": n_pts,
+        "points": int(pts.shape[0]),
         "solver": getattr(solver, "name", type(solver).__name__),
         "dt": d,
         "tau": "measured" if measured_tau else tau_model,
         "gain": lam,
         "depth": depth,
+        "limits": [repr(lim) for lim in servo.limits],
+        "terms": [repr(t) for t in servo.terms],
+        "interaction": interaction,
     }
-    return Trace(
-        t=np.arange(K, dtype=np.float64) * d,
-        q=q_log,
-        dq=dq_log,
-        joint_velocity=np.divide(dq_log, span[:, None], out=np.zeros_like(dq_log), where=span[:, None] > 0.0),
-        tool_pose=tool,
-        errors=errors,
-        pixels=pixels_log,
-        target=target,
-        tau=tau_log,
-        solve_time=solve_log,
-        status=status.astype(str),
-        active_bounds=active,
-        lost=lost,
-        q0=np.asarray(robot.home if q0 is None else q0, dtype=float).copy(),
-        v_max=np.array(robot.v_max),
-        q_min=np.array(robot.q_min),
-        q_max=np.array(robot.q_max),
-        dt=d,
-        params=params,
-    )
+    return run, params

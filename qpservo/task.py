@@ -16,13 +16,77 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_finite_float, as_float_array
-from .camera import Camera, _interaction
-from .errors import DepthError, ShapeError
+from .camera import Camera, point_interaction
+from .errors import DepthError, RangeError, ShapeError
 from .robot import Robot
 
-__all__ = ["ImageTask", "check_depth", "image_task", "points_in_camera", "report_image_jacobian", "task_from_pixels"]
+__all__ = [
+    "INTERACTIONS",
+    "ImageTask",
+    "Interaction",
+    "check_depth",
+    "check_interaction",
+    "image_task",
+    "points_in_camera",
+    "report_image_jacobian",
+    "task_from_pixels",
+    "task_matrix",
+]
 
 Depth = float | Literal["true"]
+Interaction = Literal["current", "desired", "mean"]
+INTERACTIONS = ("current", "desired", "mean")
+"""The interaction-matrix choices (as ViSP's ``vpServo`` CURRENT, DESIRED, MEAN)."""
+
+
+def check_interaction(interaction: str) -> Interaction:
+    """An interaction choice, checked: ``"current"``, ``"desired"`` or ``"mean"``."""
+    if interaction not in INTERACTIONS:
+        raise RangeError(f"interaction: expected one of {INTERACTIONS}, got {interaction!r}")
+    return interaction  # type: ignore[return-value]
+
+
+def task_matrix(
+    intrinsics: tuple[float, float, float, float],
+    pixels: FloatArray,
+    depths: FloatArray,
+    jacobian: FloatArray,
+    *,
+    interaction: Interaction = "current",
+    desired: FloatArray | None = None,
+) -> FloatArray:
+    """The task kernel, unchecked: ``Z = L · J_cam``, the one place qpservo forms it.
+
+    Parameters
+    ----------
+    intrinsics
+        ``(fx, fy, cx, cy)`` [px].
+    pixels
+        ``(N, 2)`` current pixels [px].
+    depths
+        ``(N,)`` their depths [m], > 0.
+    jacobian
+        ``(6, n)`` camera Jacobian in the optical frame.
+    interaction
+        ``"current"``: ``L`` of the current pixels and depths; ``"desired"``: ``desired`` (the
+        interaction matrix of the target pixels at the target depths); ``"mean"``: the mean of the two.
+    desired
+        ``(2N, 6)`` the target's interaction matrix, for ``"desired"`` and ``"mean"``.
+
+    Returns
+    -------
+    ``(2N, n)`` array [px/rad].
+    """
+    if interaction == "desired":
+        assert desired is not None
+        return desired @ jacobian
+    fx, fy, cx, cy = intrinsics
+    L = point_interaction(fx, fy, cx, cy, pixels, depths)
+    if interaction == "mean":
+        assert desired is not None
+        L += desired
+        L *= 0.5
+    return L @ jacobian
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,7 +113,17 @@ class ImageTask:
         return int(self.pixels.shape[0])
 
     def error(self, target: ArrayLike) -> FloatArray:
-        """``(2N,)`` pixel error ``target − pixels`` [px], stacked u, v per point."""
+        """The pixel error.
+
+        Parameters
+        ----------
+        target
+            ``(N, 2)`` target pixels [px].
+
+        Returns
+        -------
+        ``(2N,)`` array ``target − pixels`` [px], stacked u, v per point.
+        """
         t = as_float_array(target, "target", self.pixels.shape, units="[px]")
         return (t - self.pixels).reshape(-1)
 
@@ -74,7 +148,23 @@ def points_in_camera(camera_pose: ArrayLike, points_world: ArrayLike) -> FloatAr
 
 
 def check_depth(depth: Depth) -> float | None:
-    """The fixed depth [m] of a ``depth`` argument, or None for ``"true"``; `DepthError` otherwise."""
+    """The fixed depth of a ``depth`` argument.
+
+    Parameters
+    ----------
+    depth
+        A depth [m] > 0, or ``"true"``.
+
+    Returns
+    -------
+    float or None
+        The depth [m], or None for ``"true"``.
+
+    Raises
+    ------
+    DepthError
+        For anything else.
+    """
     if isinstance(depth, str):
         if depth != "true":
             raise DepthError(f'depth: expected a depth > 0 m or "true", got {depth!r}')
@@ -83,11 +173,6 @@ def check_depth(depth: Depth) -> float | None:
     if d <= 0.0:
         raise DepthError(f'depth: expected a depth > 0 m or "true", got {d}')
     return d
-
-
-def _depths(depth: Depth, true_depths: FloatArray) -> FloatArray:
-    d = check_depth(depth)
-    return true_depths if d is None else np.full(true_depths.shape[0], d)
 
 
 def image_task(
@@ -107,12 +192,16 @@ def image_task(
     camera
         The camera intrinsics.
     q
-        ``(n,)`` configuration [rad].
+        ``(nq,)`` configuration [rad].
     points_world
         ``(N, 3)`` tracked points in the world [m].
     depth
         Depth used in the interaction matrix: ``"true"`` (each point's own depth) or a fixed
         number [m] (the 2016 report used 0.5 m).
+
+    Returns
+    -------
+    ImageTask
 
     Raises
     ------
@@ -123,9 +212,10 @@ def image_task(
     P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
     pc = (P - t) @ R
     pixels, z = camera.project(pc)
-    d = _depths(depth, z)
-    L = _interaction(camera.fx, camera.fy, camera.cx, camera.cy, pixels, d)
-    return ImageTask(Z=L @ J, pixels=pixels, depths=d)
+    fixed = check_depth(depth)
+    d = z if fixed is None else np.full(z.shape[0], fixed)
+    Z = task_matrix((camera.fx, camera.fy, camera.cx, camera.cy), pixels, d, J)
+    return ImageTask(Z=Z, pixels=pixels, depths=d)
 
 
 def task_from_pixels(
@@ -146,12 +236,17 @@ def task_from_pixels(
         ``(N, 2)`` measured pixels [px].
     depths
         ``(N,)`` or one depth [m], > 0 (an estimate: the report used 0.5 m).
+
+    Returns
+    -------
+    ImageTask
     """
     J = as_float_array(camera_jacobian, "camera_jacobian", (6, None))
-    L = camera.interaction_matrix(pixels, depths)
-    uv = np.asarray(pixels, dtype=float)
+    uv = as_float_array(pixels, "pixels", (None, 2), units="[px]")
+    camera.interaction_matrix(uv, depths)  # checks the depths, naming them
     d = np.broadcast_to(np.asarray(depths, dtype=float), (uv.shape[0],)).copy()
-    return ImageTask(Z=L @ J, pixels=uv, depths=d)
+    Z = task_matrix((camera.fx, camera.fy, camera.cx, camera.cy), uv, d, J)
+    return ImageTask(Z=Z, pixels=uv.copy(), depths=d)
 
 
 def report_image_jacobian(

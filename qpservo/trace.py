@@ -15,7 +15,7 @@ from ._validation import FloatArray
 __all__ = ["LIMIT_TOL", "SUMMARY_KEYS", "Trace"]
 
 LIMIT_TOL = 1e-9
-"""Tolerance of the limit-violation counts [rad] and [rad/s]."""
+"""Tolerance of the limit-violation counts [rad] and [rad/s]; relative for accelerations."""
 
 SUMMARY_KEYS = (
     "steps",
@@ -28,6 +28,11 @@ SUMMARY_KEYS = (
     "solve_time_median_us",
     "solve_time_p99_us",
     "fallbacks",
+    "rms_error_after_start_px",
+    "acceleration_violations",
+    "max_acceleration_ratio",
+    "deadline_misses",
+    "max_slack_px",
 )
 """Keys of `Trace.summary`, in order."""
 
@@ -37,18 +42,20 @@ class Trace:
     """One servo run, step by step (K steps, n joints, N points).
 
     Step k: the marker moves to pose k, the camera measures (``errors[k]`` is measured then, before
-    the correction), the solver chooses ``dq[k]``, and the robot ends the step at ``q[k]``.
+    the correction), the solver chooses ``dq[k]``, and the robot ends the step at ``q[k]``. On a
+    step without a measurement (``lost``) the servo brakes: ``dq[k]`` is the braking step actually
+    taken (zero without acceleration limits).
 
     Attributes
     ----------
     t
         ``(K,)`` time at the start of each step, ``k · dt`` [s].
     q
-        ``(K, n)`` configuration after each step [rad]; ``q0`` is the start.
+        ``(K, nq)`` configuration after each step [rad]; ``q0`` is the start.
     dq
         ``(K, n)`` joint steps [rad].
     joint_velocity
-        ``(K, n)`` ``dq / (dt − tau_k)`` [rad/s].
+        ``(K, n)`` ``dq / (dt − tau_k)`` [rad/s], the velocity commanded (0 on an overrun step).
     tool_pose
         ``(K, 6)`` tool x, y, z [m] and RobWork roll, pitch, yaw [rad] after each step.
     errors
@@ -66,15 +73,24 @@ class Trace:
     active_bounds
         ``(K,)`` joints on a bound.
     lost
-        ``(K,)`` bool: a point was outside the image or behind the camera (the robot held still).
+        ``(K,)`` bool: no usable measurement (a point outside the image or behind the camera, a
+        missed detection, or a prediction standing in for one).
     q0
-        ``(n,)`` start configuration [rad].
-    v_max, q_min, q_max
-        ``(n,)`` the limits the run was checked against.
+        ``(nq,)`` start configuration [rad].
+    v_max
+        ``(n,)`` velocity limits the run was checked against [rad/s].
+    q_min, q_max
+        ``(nq,)`` position limits [rad].
     dt
         Control period [s].
     params
-        The run's parameters (solver, tau, depth, gain, ...), for records.
+        The run's parameters (solver, tau, depth, gain, limits, ...), for records.
+    a_max
+        ``(n,)`` acceleration limits [rad/s²] (``inf``: none).
+    slack
+        ``(K,)`` the largest slack of the soft rows at each step [px].
+    iterations
+        ``(K,)`` backend iterations (0 where the backend was not called).
     """
 
     t: FloatArray
@@ -96,6 +112,18 @@ class Trace:
     q_max: FloatArray
     dt: float
     params: dict[str, Any] = field(default_factory=dict)
+    a_max: FloatArray | None = None
+    slack: FloatArray | None = None
+    iterations: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n, K = self.dq.shape[1], self.dq.shape[0]
+        if self.a_max is None:
+            object.__setattr__(self, "a_max", np.full(n, np.inf))
+        if self.slack is None:
+            object.__setattr__(self, "slack", np.zeros(K))
+        if self.iterations is None:
+            object.__setattr__(self, "iterations", np.zeros(K, dtype=np.int64))
 
     @property
     def steps(self) -> int:
@@ -113,18 +141,40 @@ class Trace:
 
     @property
     def held(self) -> np.ndarray:
-        """``(K,)`` bool: the robot held still (marker lost, or the step's time overran ``dt``)."""
-        return np.asarray(self.lost | (self.status == "overrun"))
+        """``(K,)`` bool: the robot held still because the step's time overran ``dt`` (no command)."""
+        return np.asarray(self.status == "overrun")
+
+    @property
+    def solved(self) -> np.ndarray:
+        """``(K,)`` bool: the solver chose the step (not lost, not overrun, not a braking step)."""
+        return np.asarray(~self.held & (self.status != "lost"))
 
     @property
     def velocity_violation(self) -> np.ndarray:
-        """``(K,)`` bool: some joint moved faster than its limit, ``|dq_i| > v_max,i (dt − tau_k) + 1e-9``.
-
-        Steps where the robot held still (`held`) do not count.
-        """
+        """``(K,)`` bool: some joint moved faster than its limit, ``|dq_i| > v_max,i (dt − tau_k) + 1e-9``."""
         span = np.maximum(self.dt - self.tau, 0.0)[:, None]
-        moved = ~self.held
-        return np.asarray(moved & (np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1))
+        return np.asarray((np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1))
+
+    @property
+    def acceleration(self) -> FloatArray:
+        """``(K, n)`` joint accelerations ``(v_k − v_{k−1}) / dt`` [rad/s²], with ``v_{−1} = 0``."""
+        v = self.joint_velocity
+        previous = np.vstack((np.zeros((1, v.shape[1])), v[:-1]))
+        return np.asarray((v - previous) / self.dt)
+
+    @property
+    def acceleration_ratio(self) -> FloatArray:
+        """``(K,)`` the largest ``|Δv_i| / (a_max,i dt)`` over the joints at each step (0 without limits)."""
+        assert self.a_max is not None
+        limit = self.a_max
+        a = np.abs(self.acceleration)
+        ratio = np.divide(a, limit, out=np.zeros_like(a), where=np.isfinite(limit) & (limit > 0))
+        return np.asarray(ratio.max(axis=1)) if ratio.size else np.zeros(self.steps)
+
+    @property
+    def acceleration_violation(self) -> np.ndarray:
+        """``(K,)`` bool: some joint's velocity changed by more than ``a_max dt`` (1e-9 relative)."""
+        return np.asarray(self.acceleration_ratio > 1.0 + LIMIT_TOL)
 
     @property
     def position_violation(self) -> np.ndarray:
@@ -135,14 +185,24 @@ class Trace:
         """Per-run figures (the keys of `SUMMARY_KEYS`).
 
         ``max_error_px`` and ``rms_error_px`` are the max and RMS over steps of e_k (lost steps left
-        out); ``max_error_after_start_px`` the max excluding step 0, whose error is the marker's
-        jump from its starting pose to the sequence's first line; violation counts are numbers of
-        steps; solve times in µs over the steps that were solved.
+        out); ``max_error_after_start_px`` and ``rms_error_after_start_px`` the same excluding step 0,
+        whose error is the marker's jump from its starting pose to the sequence's first line;
+        violation counts are numbers of steps (accelerations from ``joint_velocity``, with ``v = 0``
+        before the first step; ``max_acceleration_ratio`` is the largest ``|Δv| / (a_max dt)``);
+        solve times in µs over the steps the solver chose; ``max_slack_px`` the largest slack of
+        soft rows.
+
+        Returns
+        -------
+        dict
+            The figures, keyed by `SUMMARY_KEYS`.
         """
         e = self.step_error
         ok = ~np.isnan(e)
-        st = self.solve_time[~self.held] * 1e6
+        st = self.solve_time[self.solved] * 1e6
         after = e[1:][ok[1:]]
+        assert self.slack is not None
+        ratio = self.acceleration_ratio
         return {
             "steps": self.steps,
             "max_error_px": float(e[ok].max()) if ok.any() else float("nan"),
@@ -154,6 +214,11 @@ class Trace:
             "solve_time_median_us": float(np.median(st)) if st.size else float("nan"),
             "solve_time_p99_us": float(np.percentile(st, 99)) if st.size else float("nan"),
             "fallbacks": int(np.count_nonzero(self.status == "fallback")),
+            "rms_error_after_start_px": float(np.sqrt(np.mean(after**2))) if after.size else float("nan"),
+            "acceleration_violations": int(self.acceleration_violation.sum()),
+            "max_acceleration_ratio": float(ratio.max()) if ratio.size else 0.0,
+            "deadline_misses": int(np.count_nonzero(self.status == "deadline")),
+            "max_slack_px": float(self.slack.max()) if self.slack.size else 0.0,
         }
 
     def to_npz(self, path: str | PathLike[str]) -> None:
@@ -161,6 +226,7 @@ class Trace:
         import json
 
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("dt", "params")}
+        arrays = {k: v for k, v in arrays.items() if v is not None}
         arrays["status"] = self.status.astype(str)
         np.savez(Path(path), dt=np.array(self.dt), params=np.array(json.dumps(self.params, default=str)), **arrays)
 
@@ -176,20 +242,29 @@ class Trace:
         return cls(**kwargs)
 
     def to_csv(self, path: str | PathLike[str]) -> None:
-        """Write one row a step, one column a quantity, with units in the header."""
-        n = self.q.shape[1]
+        """Write one row a step, one column a quantity, with units in the header.
+
+        Parameters
+        ----------
+        path
+            The CSV file to write.
+        """
+        nq = self.q.shape[1]
+        n = self.dq.shape[1]
         npts = self.errors.shape[1]
         header = ["step", "t [s]"]
-        header += [f"q{i + 1} [rad]" for i in range(n)]
+        header += [f"q{i + 1} [rad]" for i in range(nq)]
         header += [f"dq{i + 1} [rad]" for i in range(n)]
         header += [f"qd{i + 1} [rad/s]" for i in range(n)]
         header += ["tool_x [m]", "tool_y [m]", "tool_z [m]", "tool_roll [rad]", "tool_pitch [rad]", "tool_yaw [rad]"]
         for j in range(npts):
             header += [f"u{j + 1} [px]", f"v{j + 1} [px]", f"error{j + 1} [px]"]
         header += ["step_error [px]", "tau [s]", "solve_time [us]", "status", "active_bounds", "lost"]
-        header += ["velocity_violation", "position_violation"]
+        header += ["velocity_violation", "position_violation", "acceleration_ratio", "slack [px]"]
         e = self.step_error
         vv, pv = self.velocity_violation, self.position_violation
+        ar = self.acceleration_ratio
+        assert self.slack is not None
         with Path(path).open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(header)
@@ -204,5 +279,5 @@ class Trace:
                     row += [repr(float(self.errors[k, j]))]
                 row += [repr(float(e[k])), repr(float(self.tau[k])), repr(float(self.solve_time[k] * 1e6))]
                 row += [str(self.status[k]), int(self.active_bounds[k]), int(bool(self.lost[k]))]
-                row += [int(bool(vv[k])), int(bool(pv[k]))]
+                row += [int(bool(vv[k])), int(bool(pv[k])), repr(float(ar[k])), repr(float(self.slack[k]))]
                 w.writerow(row)

@@ -74,7 +74,7 @@ def test_from_fov_rejects_impossible_fields_of_view(fov: float) -> None:
 def test_camera_rejects_non_positive_focal_length_and_image_size() -> None:
     with pytest.raises(RangeError, match="fx"):
         Camera(fx=0.0, fy=800.0, cx=512.0, cy=384.0, width=1024, height=768)
-    with pytest.raises(ShapeError, match="width"):
+    with pytest.raises(RangeError, match="width"):
         Camera(fx=800.0, fy=800.0, cx=512.0, cy=384.0, width=0, height=768)
     with pytest.raises(NonFiniteError, match="cy"):
         Camera(fx=800.0, fy=800.0, cx=512.0, cy=math.nan, width=1024, height=768)

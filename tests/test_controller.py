@@ -60,7 +60,11 @@ def test_bad_inputs() -> None:
     with pytest.raises(ShapeError, match="q"):
         servo.step(robot.home[:6], pixels, dt=0.01)
     with pytest.raises(ValueError, match="pixels"):
-        servo.step(robot.home, np.full((3, 2), np.nan), dt=0.01)
+        servo.step(robot.home, np.full((3, 2), np.inf), dt=0.01)
+    # NaN rows are points not found this period: with none found, the servo brakes.
+    lost = servo.step(robot.home, np.full((3, 2), np.nan), dt=0.01)
+    assert lost.step.status.value == "lost"
+    assert lost.Z.shape == (0, robot.n)
     true_depth = ImageServo(robot, camera, QP("daqp"), target=pixels, depth="true")
     with pytest.raises(DepthError, match="depths"):
         true_depth.step(robot.home, pixels, dt=0.01)

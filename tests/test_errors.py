@@ -18,6 +18,8 @@ from qpservo.errors import (
     DepthError,
     JointLimitError,
     MarkerNotFound,
+    MissingFileError,
+    ModelError,
     NonFiniteError,
     QpservoError,
     RangeError,
@@ -223,6 +225,7 @@ ARGUMENT_ERRORS = (
     UnknownBackendError,
     SequenceFormatError,
     RangeError,
+    ModelError,
 )
 
 
@@ -232,7 +235,7 @@ def test_every_error_class_is_listed() -> None:
         for _, obj in inspect.getmembers(errors_module, inspect.isclass)
         if issubclass(obj, Exception) and obj.__module__ == errors_module.__name__
     }
-    assert defined == {QpservoError, SolverError, MarkerNotFound, *ARGUMENT_ERRORS}
+    assert defined == {QpservoError, SolverError, MarkerNotFound, MissingFileError, *ARGUMENT_ERRORS}
     assert set(errors_module.__all__) == {cls.__name__ for cls in defined}
 
 

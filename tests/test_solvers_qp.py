@@ -166,27 +166,27 @@ def backend_params(failing: dict[str, pytest.MarkDecorator]) -> list[object]:
     return [pytest.param(name, marks=failing[name]) if name in failing else name for name in BACKENDS]
 
 
-@pytest.mark.parametrize("unconstrained_check", [True, False], ids=["check", "no-check"])
+@pytest.mark.parametrize("warm_active_set", [True, False], ids=["check", "no-check"])
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_qp_matches_bvls_on_random_problems(backend: str, unconstrained_check: bool) -> None:
-    solver = QP(backend, unconstrained_check=unconstrained_check)
+def test_qp_matches_bvls_on_random_problems(backend: str, warm_active_set: bool) -> None:
+    solver = QP(backend, warm_active_set=warm_active_set)
     worst, index = worst_error(solver, random_set(solver.regularization))
     assert worst <= DQ_TOL, f"problem {index}: max |dq - reference| = {worst:.3g} rad"
 
 
-@pytest.mark.parametrize("unconstrained_check", [True, False], ids=["check", "no-check"])
+@pytest.mark.parametrize("warm_active_set", [True, False], ids=["check", "no-check"])
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_qp_matches_bvls_on_pa10_problems(backend: str, unconstrained_check: bool) -> None:
-    solver = QP(backend, unconstrained_check=unconstrained_check)
+def test_qp_matches_bvls_on_pa10_problems(backend: str, warm_active_set: bool) -> None:
+    solver = QP(backend, warm_active_set=warm_active_set)
     worst, index = worst_error(solver, pa10_set(solver.regularization))
     assert worst <= DQ_TOL, f"problem {index}: max |dq - reference| = {worst:.3g} rad"
 
 
-@pytest.mark.parametrize("unconstrained_check", [True, False], ids=["check", "no-check"])
+@pytest.mark.parametrize("warm_active_set", [True, False], ids=["check", "no-check"])
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_qp_is_close_to_bvls_on_pa10_problems(backend: str, unconstrained_check: bool) -> None:
+def test_qp_is_close_to_bvls_on_pa10_problems(backend: str, warm_active_set: bool) -> None:
     # What holds today while the 1e-6 test above is expected to fail: a guard against regressions.
-    solver = QP(backend, unconstrained_check=unconstrained_check)
+    solver = QP(backend, warm_active_set=warm_active_set)
     worst, index = worst_error(solver, pa10_set(solver.regularization))
     assert worst <= 10 * DQ_TOL, f"problem {index}: max |dq - reference| = {worst:.3g} rad"
 
@@ -199,11 +199,11 @@ def test_pa10_set_binds_at_short_periods() -> None:
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_cold_solver_matches_warm_solver(backend: str) -> None:
-    warm = QP(backend, unconstrained_check=False)
+    warm = QP(backend, warm_active_set=False)
     problems = random_set(warm.regularization)
     for problem in problems[:40]:
         warm_step = warm.solve(problem.Z, problem.dU, problem.bounds)
-        cold = QP(backend, unconstrained_check=False)
+        cold = QP(backend, warm_active_set=False)
         cold_step = cold.solve(problem.Z, problem.dU, problem.bounds)
         np.testing.assert_allclose(warm_step.dq, cold_step.dq, rtol=0, atol=DQ_TOL)
     warm.reset()
@@ -242,7 +242,7 @@ def test_unconstrained_case_is_the_regularized_least_norm_step(backend: str) -> 
     # ρ is tiny: the step is the least-norm (pseudo-inverse) step to many digits.
     np.testing.assert_allclose(step.dq, np.linalg.pinv(Z) @ dU, rtol=1e-6)
     # Without the check the backend is called and finds the same step.
-    unchecked = QP(backend, unconstrained_check=False).solve(Z, dU, loose)
+    unchecked = QP(backend, warm_active_set=False).solve(Z, dU, loose)
     np.testing.assert_allclose(unchecked.dq, expected, rtol=0, atol=1e-9)
     assert unchecked.status is StepStatus.OPTIMAL
     # After a step on its bounds the solver may skip the check; the answer must not change.
@@ -259,7 +259,7 @@ def test_constrained_case_flags(backend: str) -> None:
     dU = rng.uniform(-80.0, 80.0, size=6)
     tight = Bounds(np.full(N_JOINTS, -0.004), np.full(N_JOINTS, 0.004))
     for check in (True, False):
-        solver = QP(backend, unconstrained_check=check)
+        solver = QP(backend, warm_active_set=check)
         step = solver.solve(Z, dU, tight)
         expected = reference_step(Z, dU, tight.lb, tight.ub, solver.regularization)
         np.testing.assert_allclose(step.dq, expected, atol=DQ_TOL)
@@ -309,8 +309,8 @@ def test_posture_term(backend: str) -> None:
     lb, ub = np.full(N_JOINTS, -0.05), np.full(N_JOINTS, 0.05)
     # A posture term ½ w ‖dq − target‖² pulls the null space; the reference stacks √w I, √w target.
     w, target = 1e4, rng.uniform(-0.02, 0.02, size=N_JOINTS)
-    solver = QP(backend, terms=[QuadraticTerm(w * np.eye(N_JOINTS), -w * target)])
-    step = solver.solve(Z, dU, Bounds(lb, ub))
+    solver = QP(backend)
+    step = solver.solve(Z, dU, Bounds(lb, ub), terms=[QuadraticTerm(w * np.eye(N_JOINTS), -w * target)])
     rho = regularization_weight(Z, solver.regularization)
     A = np.vstack((Z, np.sqrt(rho) * np.eye(N_JOINTS), np.sqrt(w) * np.eye(N_JOINTS)))
     b = np.concatenate((dU, np.zeros(N_JOINTS), np.sqrt(w) * target))
@@ -320,17 +320,7 @@ def test_posture_term(backend: str) -> None:
     assert np.linalg.norm(step.dq - target) < np.linalg.norm(QP(backend).solve(Z, dU, Bounds(lb, ub)).dq - target)
 
 
-NO_POLISH_WITH_ROWS = pytest.mark.xfail(
-    strict=True,
-    reason="with LinearInequality rows QP.solve skips the exact polish (problem.m != 0), and this "
-    "first-order backend returns a step ~1e-3 rad off the optimum while reporting 'optimal'",
-)
-
-
-@pytest.mark.parametrize(
-    "backend",
-    [pytest.param(name, marks=NO_POLISH_WITH_ROWS) if name in ("proxqp", "osqp") else name for name in BACKENDS],
-)
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_inequality_row_acts_like_a_bound(backend: str) -> None:
     rng = np.random.default_rng(5)
     Z = rng.normal(size=(2, N_JOINTS)) * 1e3
@@ -341,8 +331,8 @@ def test_inequality_row_acts_like_a_bound(backend: str) -> None:
     joint = int(np.argmax(free))
     c = free[joint] - 0.01
     row = LinearInequality(G=np.eye(N_JOINTS)[joint : joint + 1], h=np.array([c]))
-    solver = QP(backend, constraints=[row])
-    constrained = solver.solve(Z, dU, Bounds(lb, ub))
+    solver = QP(backend)
+    constrained = solver.solve(Z, dU, Bounds(lb, ub), constraints=[row])
     assert constrained.dq[joint] <= c + 1e-9
     ub_row = ub.copy()
     ub_row[joint] = c
@@ -388,7 +378,7 @@ def step_inputs(draw: st.DrawFn, kinds: tuple[str, ...] = FULL_RANK + RANK_DEFIC
     return Z, dU, relative, dt
 
 
-QP_SOLVERS = [QP(name, unconstrained_check=check) for name in BACKENDS for check in (True, False)]
+QP_SOLVERS = [QP(name, warm_active_set=check) for name in BACKENDS for check in (True, False)]
 BASELINES = [PseudoInverse("scale"), PseudoInverse("clip"), DampedLeastSquares(10.0)]
 
 
@@ -470,7 +460,9 @@ class FakeBackend:
         self.x, self.ok, self.status = x, ok, status
         self.calls = 0
 
-    def solve(self, problem: QPProblem, *, x0: np.ndarray | None = None) -> BackendResult:
+    def solve(
+        self, problem: QPProblem, *, x0: np.ndarray | None = None, time_limit: float | None = None
+    ) -> BackendResult:
         self.calls += 1
         return BackendResult(None if self.x is None else self.x.copy(), self.ok, self.status, 3)
 
@@ -547,7 +539,7 @@ def test_a_short_stopped_answer_is_verified_by_the_polish(tight_problem: StepPro
         solver = QP("daqp", strict=strict)
         solver.backend = FakeBackend(answer, ok=False, status="solved inaccurate")
         step = solver.solve(p.Z, p.dU, p.bounds)
-        assert step.status is StepStatus.OPTIMAL
+        assert step.status is StepStatus.POLISHED
         assert not step.fallback
         assert "solved inaccurate" in step.message
         assert "verified" in step.message
@@ -578,7 +570,8 @@ def test_polish_repairs_an_overshooting_backend(tight_problem: StepProblem) -> N
     step = solver.solve(p.Z, p.dU, p.bounds)
     assert p.bounds.contains(step.dq, tol=0.0)
     np.testing.assert_allclose(step.dq, p.reference, atol=DQ_TOL)
-    assert step.status in (StepStatus.OPTIMAL, StepStatus.PROJECTED)
+    assert step.status is StepStatus.POLISHED  # what happened: the backend overshot, the polish repaired it
+    assert "overshot" in step.message
 
 
 def test_a_tiny_overshoot_is_not_reported(tight_problem: StepProblem) -> None:
@@ -619,7 +612,7 @@ def test_polish_releases_a_bound_that_is_not_active(joint: int, delta: float) ->
         ub[joint] = answer[joint] = optimum[joint] + delta
     else:
         lb[joint] = answer[joint] = optimum[joint] - delta
-    solver = QP("daqp", unconstrained_check=False)
+    solver = QP("daqp", warm_active_set=False)
     solver.backend = FakeBackend(answer)
     step = solver.solve(Z, dU, Bounds(lb, ub))
     np.testing.assert_allclose(reference_step(Z, dU, lb, ub, DEFAULT_REGULARIZATION), optimum, atol=1e-9)
@@ -639,7 +632,7 @@ def test_polish_checks_multipliers_when_a_bound_is_infinite() -> None:
     lb[inactive[0]] = -np.inf  # an inactive side: the optimum does not change
     answer = reference.copy()
     answer[inactive[-1]] = ub[inactive[-1]]  # a wrong active set: an inactive joint on its bound
-    solver = QP("daqp", unconstrained_check=False)
+    solver = QP("daqp", warm_active_set=False)
     solver.backend = FakeBackend(answer)
     step = solver.solve(Z, dU, Bounds(lb, ub))
     np.testing.assert_allclose(step.dq, reference, atol=DQ_TOL)
@@ -650,7 +643,9 @@ def test_unbounded_qp_step_is_the_least_norm_step_up_to_the_stated_shrink(robot:
 
     The 2016 three-point task near Home (cond(Z) ≈ 3600 at Home, σ_min ≈ 1 px/rad, much smaller at
     some nearby configurations) with errors in every direction, the weak ones included; at Home the
-    difference is below 1e-6 relative.
+    difference is below 1e-6 relative. The fast solve is the baseline's (the normal equations of
+    ``Z Zᵀ``, accepted while LAPACK's estimate of their condition number is below 1e10): its rounding
+    adds about 1e-16 cond(Z)² relative.
     """
     from qpservo.sequences import MARKER_START, marker_points
 
@@ -669,6 +664,7 @@ def test_unbounded_qp_step_is_the_least_norm_step_up_to_the_stated_shrink(robot:
         rel = float(np.linalg.norm(step.dq - reference) / np.linalg.norm(reference))
         sigma_min = float(np.linalg.svd(Z, compute_uv=False)[-1])
         rho = regularization_weight(Z, solver.regularization)
-        assert rel <= rho / sigma_min**2 + 1e-9, (k, rel, sigma_min)
+        rounding = 4e-16 * np.linalg.cond(Z) ** 2
+        assert rel <= rho / sigma_min**2 + rounding + 1e-9, (k, rel, sigma_min)
         if k == 0:
             assert rel <= 1e-6

@@ -1,22 +1,33 @@
-"""Step solvers: ``solver.solve(Z, dU, bounds) -> Step``.
+"""Step solvers: ``solver.solve(Z, dU, bounds, *, constraints=(), terms=()) -> Step``.
 
-- `PseudoInverse` — the 2016 baseline (least-norm step, then saturation).
-- `DampedLeastSquares` — damped least squares, then saturation.
-- `QP` — qpservo's controller: a bounded least-squares QP on a real QP backend.
+- `PseudoInverse`: the 2016 baseline (least-norm step, then saturation).
+- `DampedLeastSquares`: damped least squares, then saturation.
+- `QP`: qpservo's controller, a bounded least-squares QP on a real QP backend, exact by its KKT
+  conditions (`qpservo.solvers.active_set`).
 """
 
 from __future__ import annotations
 
-from .backends import BackendResult, QPBackend, available_backends, make_backend
+from .backends import Backend, BackendResult, QPBackend, available_backends, make_backend
 from .base import Step, StepSolver, StepStatus, task_objective
 from .pinv import DampedLeastSquares, PseudoInverse, least_norm_step, saturate
-from .problem import LinearInequality, QPProblem, QuadraticTerm, build_qp, regularization_weight
+from .problem import (
+    LeastSquaresQP,
+    LinearInequality,
+    QPProblem,
+    QuadraticTerm,
+    assemble,
+    build_qp,
+    regularization_weight,
+)
 from .qp import QP
 
 __all__ = [
     "QP",
+    "Backend",
     "BackendResult",
     "DampedLeastSquares",
+    "LeastSquaresQP",
     "LinearInequality",
     "PseudoInverse",
     "QPBackend",
@@ -25,6 +36,7 @@ __all__ = [
     "Step",
     "StepSolver",
     "StepStatus",
+    "assemble",
     "available_backends",
     "build_qp",
     "least_norm_step",

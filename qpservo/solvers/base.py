@@ -1,26 +1,32 @@
-"""The step-solver interface: ``solver.solve(Z, dU, bounds) -> Step``."""
+"""The step-solver interface: ``solver.solve(Z, dU, bounds, *, constraints=(), terms=()) -> Step``."""
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass
+from collections.abc import Sequence
 from enum import Enum
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
+import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, matrix_fast, vector_fast
+from .._validation import FloatArray, as_finite_float, matrix_fast, vector_fast
 from ..bounds import Bounds
-from ..errors import BoundsError, ShapeError
+from ..errors import BoundsError, RangeError, ShapeError
+from .problem import LinearInequality, QuadraticTerm, check_constraints, check_terms
 
 __all__ = [
+    "ACTIVE_TOL",
     "CheckedSolver",
     "Step",
     "StepSolver",
     "StepStatus",
+    "check_deadline",
     "check_problem",
     "count_active",
     "finish_step",
+    "safe_step",
     "task_objective",
 ]
 
@@ -29,16 +35,28 @@ ACTIVE_TOL = 1e-9
 
 
 class StepStatus(str, Enum):
-    """How a step came about."""
+    """How a step came about. ``str(status)`` is its value, as the trace records it."""
 
     OPTIMAL = "optimal"
-    """Solved exactly as posed (a QP optimum, or an unsaturated pseudo-inverse step)."""
+    """Solved exactly as posed (a verified QP optimum, or an unsaturated pseudo-inverse step)."""
     SATURATED = "saturated"
-    """A pseudo-inverse step that was scaled or clipped to the velocity box."""
+    """A pseudo-inverse step that was scaled or clipped to the box the baseline knows."""
+    POLISHED = "polished"
+    """The backend's answer was off (outside the box, or the backend stopped short) and the exact
+    active-set polish replaced it by the verified optimum; ``Step.message`` says what was off."""
     PROJECTED = "projected"
-    """A QP answer that overshot a bound by more than the tolerance and was projected back."""
+    """A QP answer that could not be verified: the backend's, projected into the box."""
+    RELAXED = "relaxed"
+    """The limits could not all hold (a joint outside its limits, or too fast to stop in time):
+    lower-priority limits were relaxed to the nearest feasible value (acceleration first, then
+    position, then velocity); ``Step.message`` names them."""
     FALLBACK = "fallback"
-    """The backend failed or returned garbage; the clipped baseline step was used instead."""
+    """The backend failed, raised, or returned garbage, or the problem was infeasible: the safe
+    step (the clipped least-norm step) was used instead; ``Step.message`` says why."""
+    DEADLINE = "deadline"
+    """The solve missed its time budget: the safe step was used instead."""
+    LOST = "lost"
+    """No usable measurement this period: a braking step (the point of the box nearest zero)."""
     UNBOUNDED = "unbounded"
     """A pseudo-inverse step with saturation ``"none"``: bounds were ignored on purpose."""
 
@@ -46,32 +64,36 @@ class StepStatus(str, Enum):
         return self.value
 
 
-@dataclass(frozen=True, slots=True)
-class Step:
-    """One joint step and how it was found.
+class Step(NamedTuple):
+    """One joint step and how it was found (a typed named tuple: immutable, cheap to build).
 
     Attributes
     ----------
     dq
-        ``(n,)`` joint step [rad], always finite.
+        ``(n,)`` joint step [rad], always finite; the caller's own array.
     status
         A `StepStatus`.
     solve_time
         Wall-clock time of ``solve`` [s].
     objective
-        Task error ``½‖Z dq − dU‖²`` [px²] of the returned step (without regularisation).
+        Task error ``½‖Z dq − dU‖²`` [px²] of the returned step (no regularisation, no terms).
     active_bounds
         Number of joints on a bound of the box ``[lb, ub]`` (within 1e-9 rad).
     saturated
         Whether a baseline step was scaled or clipped.
     fallback
-        Whether the solver fell back to the clipped baseline.
+        Whether the solver used the safe step instead of an answer (status ``fallback`` or
+        ``deadline``).
     iterations
-        Backend iterations; 0 when the backend was not called (the unconstrained check answered) or
-        does not report them (qpsolvers backends).
+        Backend iterations; 0 when the backend was not called (the last period's active set was
+        verified optimal) or does not report them.
     message
-        Human-readable detail: why it fell back, what was projected, or that a backend which stopped
-        short had its answer completed and verified by the exact polish; empty otherwise.
+        Human-readable detail: why it fell back, what was relaxed or polished; empty otherwise.
+    slack
+        Largest slack of the soft rows [in the rows' units, px for the field of view]: how far the
+        step lets a soft constraint be broken; 0 when there are none or all hold.
+    active_rows
+        Number of inequality rows ``G dq <= h`` that hold with equality (within 1e-9).
     """
 
     dq: FloatArray
@@ -83,16 +105,43 @@ class Step:
     fallback: bool = False
     iterations: int = 0
     message: str = ""
+    slack: float = 0.0
+    active_rows: int = 0
 
 
 @runtime_checkable
 class StepSolver(Protocol):
-    """Anything that turns ``(Z, dU, bounds)`` into a `Step`."""
+    """Anything that turns ``(Z, dU, bounds)`` (and optional rows and terms) into a `Step`.
+
+    ``solve`` checks its arguments and raises a named error on bad input; ``solve_trusted`` is the
+    same without the checks, for callers (`qpservo.ImageServo`) that built the arguments themselves.
+    """
 
     name: str
 
-    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """Choose ``dq`` for the image Jacobian ``Z`` (2N, n) [px/rad] and pixel error ``dU`` (2N,) [px]."""
+    def solve(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        *,
+        constraints: Sequence[LinearInequality] = (),
+        terms: Sequence[QuadraticTerm] = (),
+        deadline: float | None = None,
+    ) -> Step:
+        """Choose ``dq`` for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] within ``bounds`` [rad]."""
+        ...
+
+    def solve_trusted(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        constraints: Sequence[LinearInequality],
+        terms: Sequence[QuadraticTerm],
+        deadline: float | None,
+    ) -> Step:
+        """`solve` without the argument checks."""
         ...
 
     def reset(self) -> None:
@@ -103,22 +152,79 @@ class StepSolver(Protocol):
 class CheckedSolver:
     """Base of qpservo's solvers: ``solve`` checks the arguments, then calls ``solve_trusted``.
 
-    Subclasses implement ``solve_trusted(Z, dU, bounds)``, the unchecked entry point that
-    `qpservo.ImageServo` uses for the ``(Z, dU, bounds)`` it builds itself.
+    Subclasses implement ``solve_trusted(Z, dU, bounds, constraints, terms, deadline)`` and ``reset``.
     """
 
-    def solve(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """Choose ``dq`` for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] and ``bounds`` [rad].
+    name: str = "solver"
 
-        Raises ``ShapeError``/``NonFiniteError`` naming the argument, or ``BoundsError`` if the
-        bounds do not match ``Z``'s columns.
+    def solve(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        *,
+        constraints: Sequence[LinearInequality] = (),
+        terms: Sequence[QuadraticTerm] = (),
+        deadline: float | None = None,
+    ) -> Step:
+        """Choose ``dq`` for the image Jacobian and error, within ``bounds``.
+
+        Parameters
+        ----------
+        Z
+            ``(2N, n)`` image Jacobian [px/rad].
+        dU
+            ``(2N,)`` commanded pixel change [px].
+        bounds
+            The box on ``dq`` [rad] (`qpservo.Bounds`, ``n`` joints).
+        constraints
+            Inequality rows ``G dq <= h`` (`LinearInequality`, hard or soft).
+        terms
+            Extra objective terms ``½ dqᵀ P dq + rᵀ dq`` (`QuadraticTerm`).
+        deadline
+            Time budget of the solve [s], > 0; None for no limit.
+
+        Returns
+        -------
+        Step
+            The step, always finite; for QP solvers always inside ``bounds``.
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            Naming the argument whose shape or values are wrong.
+        BoundsError
+            If the bounds do not match ``Z``'s columns.
         """
         Za, dUa = check_problem(Z, dU, bounds)
-        return self.solve_trusted(Za, dUa, bounds)
+        rows = check_constraints(constraints, Za.shape[1])
+        objective_terms = check_terms(terms, Za.shape[1])
+        return self.solve_trusted(Za, dUa, bounds, rows, objective_terms, check_deadline(deadline))
 
-    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """`solve` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+    def solve_trusted(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        constraints: Sequence[LinearInequality],
+        terms: Sequence[QuadraticTerm],
+        deadline: float | None,
+    ) -> Step:
+        """`solve` without the argument checks, for callers that built the arguments themselves."""
         raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget warm-start state."""
+
+
+def check_deadline(deadline: float | None) -> float | None:
+    """A time budget [s]: None (no limit) or a number > 0 (``inf`` means no limit too)."""
+    if deadline is None:
+        return None
+    d = as_finite_float(deadline, "deadline", units="s") if deadline != math.inf else math.inf
+    if not d > 0.0:
+        raise RangeError(f"deadline: expected a time budget > 0 s (or None), got {d}")
+    return None if d == math.inf else d
 
 
 def finish_step(
@@ -133,26 +239,46 @@ def finish_step(
     fallback: bool = False,
     iterations: int = 0,
     message: str = "",
+    slack: float = 0.0,
+    active_rows: int = 0,
 ) -> Step:
     """The `Step` for ``dq``, its task error and active bounds computed, timed from ``t0`` (perf_counter)."""
     return Step(
-        dq=dq,
-        status=status,
-        solve_time=time.perf_counter() - t0,
-        objective=task_objective(Z, dU, dq),
-        active_bounds=count_active(dq, bounds),
-        saturated=saturated,
-        fallback=fallback,
-        iterations=iterations,
-        message=message,
+        dq,
+        status,
+        time.perf_counter() - t0,
+        task_objective(Z, dU, dq),
+        count_active(dq, bounds.lb, bounds.ub),
+        saturated,
+        fallback,
+        iterations,
+        message,
+        slack,
+        active_rows,
     )
 
 
 def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArray, FloatArray]:
     """Validate a step problem, returning ``Z`` and ``dU`` as float arrays.
 
-    Raises ``ShapeError``/``NonFiniteError`` naming the argument, or ``BoundsError`` if
-    ``bounds`` does not match ``Z``'s columns.
+    Parameters
+    ----------
+    Z
+        ``(2N, n)`` image Jacobian [px/rad], finite, at least one row and column.
+    dU
+        ``(2N,)`` pixel error [px], finite.
+    bounds
+        A `qpservo.Bounds` for ``n`` joints.
+
+    Returns
+    -------
+    Z, dU
+        The checked arrays.
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, BoundsError
+        Naming the argument.
     """
     Za = matrix_fast(Z, "Z", None, None, units="[px/rad]")
     if Za.shape[0] == 0 or Za.shape[1] == 0:
@@ -168,15 +294,52 @@ def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArr
 
 
 def task_objective(Z: FloatArray, dU: FloatArray, dq: FloatArray) -> float:
-    """``½‖Z dq − dU‖²`` [px²]."""
-    r = Z @ dq - dU
-    return 0.5 * float(r @ r)
+    """The task error of a step.
+
+    Parameters
+    ----------
+    Z
+        ``(2N, n)`` image Jacobian [px/rad].
+    dU
+        ``(2N,)`` pixel error [px].
+    dq
+        ``(n,)`` step [rad].
+
+    Returns
+    -------
+    float
+        ``½‖Z dq − dU‖²`` [px²].
+    """
+    r = Z.dot(dq)
+    r -= dU
+    return 0.5 * float(r.dot(r))
 
 
-def count_active(dq: FloatArray, bounds: Bounds, *, tol: float = ACTIVE_TOL) -> int:
-    """Number of joints within ``tol`` of ``lb`` or ``ub``."""
-    return sum(
-        1
-        for d, lo, hi in zip(dq.tolist(), bounds.lb.tolist(), bounds.ub.tolist(), strict=True)
-        if d <= lo + tol or d >= hi - tol
-    )
+def count_active(dq: FloatArray, lb: FloatArray, ub: FloatArray, *, tol: float = ACTIVE_TOL) -> int:
+    """The number of joints on a bound.
+
+    Parameters
+    ----------
+    dq, lb, ub
+        ``(n,)`` step and its box [rad].
+    tol
+        Distance [rad] within which a joint counts as on its bound.
+
+    Returns
+    -------
+    int
+        Joints within ``tol`` of ``lb`` or ``ub``.
+    """
+    count = 0
+    for d, lo, hi in zip(dq.tolist(), lb.tolist(), ub.tolist(), strict=True):
+        if d <= lo + tol or d >= hi - tol:
+            count += 1
+    return count
+
+
+def safe_step(bounds: Bounds, dq: FloatArray | None = None) -> FloatArray:
+    """The safe step: ``dq`` (the least-norm step, say) clipped into the box, or without one the
+    point of the box nearest zero (the hardest braking the box allows). Always finite."""
+    if dq is None or not np.isfinite(dq).all():
+        dq = np.zeros(bounds.n)
+    return bounds.clip(dq)

@@ -3,23 +3,35 @@
 ``dq = Zᵀ (Z Zᵀ)⁻¹ dU``, then, because the step ignores the robot's limits, it is cut back to the
 velocity box ``±v_max (dt − tau)``: ``"scale"`` divides the whole step by its largest
 ``|dq_i| / (v_max,i (dt − tau))`` when that exceeds 1 (the 2016 report's method, which keeps the
-direction), ``"clip"`` clips each joint on its own, ``"none"`` leaves it alone.  Position limits are
-not known to the baseline: a run counts how often it violates them.
+direction), ``"clip"`` clips each joint on its own, ``"none"`` leaves it alone.
+
+With ``acceleration=True`` (the fair baseline under acceleration limits, ``pinv-scale-acc``) the box
+is the velocity box intersected with the acceleration box around the previous velocity
+(``Bounds.acceleration_lb/ub``; acceleration wins where they do not meet), and ``"scale"`` shrinks
+the *change* from the previous velocity, ``dq − dq_prev`` with ``dq_prev = v_prev (dt − tau)``
+(``Bounds.previous``), by the one factor that brings the step inside that box: it keeps the
+direction of the velocity change, and its output satisfies both the velocity and the acceleration
+limits.
+
+The baselines know nothing else: position limits, rows (``constraints``) and terms are ignored on
+purpose, and a run counts what they break.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from typing import Literal
 
 import numpy as np
 
 from .._validation import FloatArray, positive_float
-from ..bounds import Bounds
+from ..bounds import Bounds, intersect
 from ..errors import RangeError
-from .base import CheckedSolver, Step, StepStatus, finish_step
+from .base import CheckedSolver, Step, StepStatus, count_active
 from .linalg import ridge, spd_solve
+from .problem import LinearInequality, QuadraticTerm
 
 __all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate"]
 
@@ -51,34 +63,64 @@ def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> F
     -------
     ``(n,)`` step [rad], finite.
     """
+    return _least_norm(Z, dU, damping)[0]
+
+
+def _least_norm(Z: FloatArray, dU: FloatArray, damping: float) -> tuple[FloatArray, FloatArray | None]:
+    """`least_norm_step` and, when it has it already, the residual ``Z dq − dU``."""
     m = Z.shape[0]
-    G = Z @ Z.T
+    G = Z.dot(Z.T)
     if damping:
         G.ravel()[:: m + 1] += damping * damping
     y = spd_solve(G, dU)
     if y is not None:
-        dq = Z.T @ y
+        dq = Z.T.dot(y)
         if damping:
-            if math.isfinite(float(dq @ dq)):
-                return dq
+            if math.isfinite(dq.dot(dq)):
+                return dq, None
         else:
-            r = Z @ dq - dU
+            r = Z.dot(dq)
+            r -= dU
             # Accept only a solve that reproduces dU: a nearly singular Z Zᵀ fails this test, and
             # NaN or inf in dq makes the comparison false.
-            if float(r @ r) <= (_RESIDUAL_TOL * _RESIDUAL_TOL) * float(dU @ dU):
-                return dq
+            if r.dot(r) <= (_RESIDUAL_TOL * _RESIDUAL_TOL) * dU.dot(dU):
+                return dq, r
     if damping:
         x = ridge(Z, dU, damping * damping)
         if x is not None:
-            return x
-    return np.asarray(np.linalg.lstsq(Z, dU, rcond=None)[0], dtype=np.float64)
+            return x, None
+    return np.asarray(np.linalg.lstsq(Z, dU, rcond=None)[0], dtype=np.float64), None
 
 
-def saturate(dq: FloatArray, lb: FloatArray, ub: FloatArray, method: Saturation) -> tuple[FloatArray, bool]:
-    """Saturate a step against the box ``[lb, ub]`` (``lb <= 0 <= ub`` expected).
+def saturate(
+    dq: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    method: Saturation,
+    *,
+    reference: FloatArray | None = None,
+) -> tuple[FloatArray, bool]:
+    """Saturate a step against the box ``[lb, ub]``.
 
-    Returns the step and whether it was changed.  ``"scale"`` keeps the direction; a joint whose
-    box has no room in the step's direction makes the scaled step 0.
+    Parameters
+    ----------
+    dq
+        ``(n,)`` step [rad].
+    lb, ub
+        ``(n,)`` the box [rad].
+    method
+        ``"scale"``: shrink ``dq − reference`` by one factor until the step is inside (keeps the
+        direction); ``"clip"``: clip each joint; ``"none"``: leave it.
+    reference
+        ``(n,)`` the point the scaling shrinks toward [rad], inside the box (projected into it if
+        not); default 0 (which the box then must contain, as the velocity box does).
+
+    Returns
+    -------
+    dq
+        ``(n,)`` the saturated step [rad], inside the box (except for ``"none"``).
+    changed
+        Whether it was changed.
     """
     if method == "none":
         return dq, False
@@ -86,40 +128,83 @@ def saturate(dq: FloatArray, lb: FloatArray, ub: FloatArray, method: Saturation)
         out = np.minimum(np.maximum(dq, lb), ub)
         return out, bool((out != dq).any())
     # A loop over Python floats: for a handful of joints it beats numpy's per-call overhead.
-    worst = 0.0
-    for d, lo, hi in zip(dq.tolist(), lb.tolist(), ub.tolist(), strict=True):
-        if d > 0.0:
-            ratio = d / hi if hi > 0.0 else math.inf
-        elif d < 0.0:
-            ratio = d / lo if lo < 0.0 else math.inf
-        else:
-            continue
-        if ratio > worst:
-            worst = ratio
+    if reference is None:
+        ref = None
+        worst = 0.0
+        for d, lo, hi in zip(dq.tolist(), lb.tolist(), ub.tolist(), strict=True):
+            if d > hi:
+                ratio = d / hi if hi > 0.0 else math.inf
+            elif d < lo:
+                ratio = d / lo if lo < 0.0 else math.inf
+            else:
+                continue
+            if ratio > worst:
+                worst = ratio
+    else:
+        ref = np.minimum(np.maximum(reference, lb), ub)
+        worst = 0.0
+        for d, lo, hi, c in zip(dq.tolist(), lb.tolist(), ub.tolist(), ref.tolist(), strict=True):
+            if d > hi:
+                room = hi - c
+                ratio = (d - c) / room if room > 0.0 else math.inf
+            elif d < lo:
+                room = lo - c
+                ratio = (d - c) / room if room < 0.0 else math.inf
+            else:
+                continue
+            if ratio > worst:
+                worst = ratio
     if worst <= 1.0:
         return dq, False
     if not math.isfinite(worst):
-        return np.minimum(np.maximum(np.zeros_like(dq), lb), ub), True
+        base = np.zeros_like(dq) if ref is None else ref
+        return np.minimum(np.maximum(base, lb), ub), True
+    out = dq * (1.0 / worst) if ref is None else ref + (dq - ref) * (1.0 / worst)
     # Dividing can land one ulp outside the box: clip that rounding away.
-    return np.minimum(np.maximum(dq / worst, lb), ub), True
+    return np.minimum(np.maximum(out, lb), ub), True
 
 
 class _SaturatedLeastSquares(CheckedSolver):
-    """A (damped) least-norm step, saturated to the velocity box: the baselines' common body."""
+    """A (damped) least-norm step, saturated to the box the baseline knows: the baselines' common body."""
 
     damping: float
     saturation: Saturation
+    acceleration: bool
 
-    def solve_trusted(self, Z: FloatArray, dU: FloatArray, bounds: Bounds) -> Step:
-        """``solve`` without the argument checks, for callers that built ``(Z, dU, bounds)`` themselves."""
+    def solve_trusted(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        constraints: Sequence[LinearInequality] = (),
+        terms: Sequence[QuadraticTerm] = (),
+        deadline: float | None = None,
+    ) -> Step:
+        """``solve`` without the argument checks; rows and terms are ignored (see the module docs)."""
         t0 = time.perf_counter()
-        dq = least_norm_step(Z, dU, damping=self.damping)
-        dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
+        dq, residual = _least_norm(Z, dU, self.damping)
+        if self.acceleration:
+            lb, ub, _ = intersect(
+                bounds.acceleration_lb, bounds.acceleration_ub, bounds.velocity_lb, bounds.velocity_ub
+            )
+            dq, changed = saturate(dq, lb, ub, self.saturation, reference=bounds.previous)
+        else:
+            dq, changed = saturate(dq, bounds.velocity_lb, bounds.velocity_ub, self.saturation)
         if self.saturation == "none":
             status = StepStatus.UNBOUNDED
         else:
             status = StepStatus.SATURATED if changed else StepStatus.OPTIMAL
-        return finish_step(Z, dU, bounds, dq, status, t0, saturated=changed)
+        if residual is None or changed:
+            residual = Z.dot(dq)
+            residual -= dU
+        return Step(
+            dq,
+            status,
+            time.perf_counter() - t0,
+            0.5 * float(residual.dot(residual)),
+            count_active(dq, bounds.lb, bounds.ub),
+            changed,
+        )
 
     def reset(self) -> None:
         """Nothing to forget: these steps have no state."""
@@ -132,27 +217,32 @@ def _check_saturation(saturation: str) -> Saturation:
 
 
 class PseudoInverse(_SaturatedLeastSquares):
-    """The 2016 baseline step: least-norm pseudo-inverse, then saturation to the velocity box.
+    """The 2016 baseline step: least-norm pseudo-inverse, then saturation.
 
     Parameters
     ----------
     saturation
         ``"scale"`` (the report's method: scale the whole step), ``"clip"`` (clip each joint) or
         ``"none"`` (ignore the bounds; status ``unbounded``).
+    acceleration
+        Saturate against the velocity and acceleration boxes, scaling the change from the previous
+        velocity (``pinv-scale-acc``); default: the velocity box alone, as in 2016.
 
     Notes
     -----
-    Saturates against ``bounds.velocity_lb/velocity_ub`` only, as in 2016: it does not know the
-    position limits, so its steps can leave ``[bounds.lb, bounds.ub]``.
+    Saturates against ``bounds.velocity_lb/velocity_ub`` (and the acceleration box) only: it does
+    not know the position limits, so its steps can leave ``[bounds.lb, bounds.ub]``.
     """
 
-    def __init__(self, saturation: Saturation = "scale") -> None:
+    def __init__(self, saturation: Saturation = "scale", *, acceleration: bool = False) -> None:
         self.saturation = _check_saturation(saturation)
         self.damping = 0.0
-        self.name = f"pinv-{saturation}"
+        self.acceleration = bool(acceleration)
+        self.name = f"pinv-{saturation}" + ("-acc" if self.acceleration else "")
 
     def __repr__(self) -> str:
-        return f"PseudoInverse(saturation={self.saturation!r})"
+        extra = ", acceleration=True" if self.acceleration else ""
+        return f"PseudoInverse(saturation={self.saturation!r}{extra})"
 
 
 class DampedLeastSquares(_SaturatedLeastSquares):
@@ -164,13 +254,17 @@ class DampedLeastSquares(_SaturatedLeastSquares):
         ``λ`` [px/rad], ``> 0``: directions of ``Z`` with singular value well below ``λ`` are damped.
     saturation
         As `PseudoInverse`; default ``"scale"``.
+    acceleration
+        As `PseudoInverse`.
     """
 
-    def __init__(self, damping: float, *, saturation: Saturation = "scale") -> None:
+    def __init__(self, damping: float, *, saturation: Saturation = "scale", acceleration: bool = False) -> None:
         lam = positive_float(damping, "damping", what="a damping", units="px/rad")
         self.saturation = _check_saturation(saturation)
         self.damping = lam
-        self.name = "dls"
+        self.acceleration = bool(acceleration)
+        self.name = "dls" + ("-acc" if self.acceleration else "")
 
     def __repr__(self) -> str:
-        return f"DampedLeastSquares(damping={self.damping!r}, saturation={self.saturation!r})"
+        extra = ", acceleration=True" if self.acceleration else ""
+        return f"DampedLeastSquares(damping={self.damping!r}, saturation={self.saturation!r}{extra})"

@@ -28,7 +28,7 @@ import numpy as np
 from .._validation import FloatArray
 from ..camera import Camera
 from ..errors import MarkerNotFound, RangeError, ShapeError
-from ..sim import Measurement, marker_points_in_camera
+from ..measurement import Measurement, marker_points_in_camera
 from .aruco import ArucoDetection, aruco_texture, detect_aruco
 from .detect import Detection, MarkerTracker, detect_marker1
 from .pose import estimate_marker_pose

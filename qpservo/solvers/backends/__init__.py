@@ -4,7 +4,10 @@ Direct backends keep a persistent solver workspace, set up once and then updated
 each step: ``"daqp"`` (dual active set), ``"proxqp"`` (ProxSuite's dense ProxQP with box
 constraints), ``"osqp"`` (OSQP, ADMM). Any other solver that ``qpsolvers`` has installed is reached
 by its qpsolvers name (``"clarabel"``, ``"quadprog"``, ...) or, for any solver, by
-``"qpsolvers:NAME"`` (one-shot calls through qpsolvers, no persistent workspace).
+``"qpsolvers:NAME"`` (one-shot calls through qpsolvers, no persistent workspace). Each shares the
+`Backend` base: infinite bounds translated, exceptions caught, answers validated, the workspace reset
+after a failure. A backend of your own implements the `QPBackend` protocol (or subclasses `Backend`)
+and is passed to ``QP(backend=...)`` as an instance.
 """
 
 from __future__ import annotations
@@ -12,9 +15,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ...errors import UnknownBackendError
-from .base import BackendResult, QPBackend
+from .base import Backend, BackendResult, QPBackend
 
-__all__ = ["BackendResult", "QPBackend", "available_backends", "make_backend"]
+__all__ = ["Backend", "BackendResult", "QPBackend", "available_backends", "make_backend"]
 
 
 def _daqp(tolerance: float) -> QPBackend:
@@ -57,7 +60,13 @@ def _importable(module: str) -> bool:
 
 
 def available_backends() -> list[str]:
-    """Names accepted by ``QP(backend=...)`` on this machine: direct backends, then qpsolvers ones."""
+    """Names accepted by ``QP(backend=...)`` on this machine.
+
+    Returns
+    -------
+    list of str
+        Direct backends first, then qpsolvers names, then ``"qpsolvers:NAME"`` for each.
+    """
     names = [name for name, (module, _) in _DIRECT.items() if _importable(module)]
     names += [s for s in _qpsolvers_names() if s not in names]
     names += [f"qpsolvers:{s}" for s in _qpsolvers_names()]
@@ -65,7 +74,19 @@ def available_backends() -> list[str]:
 
 
 def make_backend(name: str, *, tolerance: float) -> QPBackend:
-    """Create the backend called ``name`` (see `available_backends`).
+    """Create the backend called ``name``.
+
+    Parameters
+    ----------
+    name
+        A name from `available_backends` (case and surrounding spaces ignored).
+    tolerance
+        The backend's tolerance, in its own sense.
+
+    Returns
+    -------
+    QPBackend
+        A fresh backend with no workspace yet.
 
     Raises
     ------
@@ -73,7 +94,7 @@ def make_backend(name: str, *, tolerance: float) -> QPBackend:
         If ``name`` is not known or its package is not installed; the message lists what is.
     """
     if not isinstance(name, str):
-        raise UnknownBackendError(f"backend: expected a backend name (str), got {name!r}")
+        raise UnknownBackendError(f"backend: expected a backend name (str) or a QPBackend, got {name!r}")
     key = name.strip().lower()
     if key in _DIRECT and _importable(_DIRECT[key][0]):
         return _DIRECT[key][1](tolerance)

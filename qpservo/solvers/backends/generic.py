@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..._validation import FloatArray
 from ..problem import QPProblem
-from .base import BackendResult, silenced_stdout
+from .base import Backend, silenced_stdout
 
 __all__ = ["QpsolversBackend"]
 
@@ -25,9 +27,11 @@ _TOLERANCES: dict[str, tuple[str, ...]] = {
     "qpalm": ("eps_abs", "eps_rel"),
     "qpswift": ("RELTOL", "ABSTOL"),
 }
+#: Solvers that read a big number, not inf, as "no bound".
+_FINITE_INFINITY = {"daqp": 1e30, "proxqp": 1e20, "quadprog": 1e20, "qpswift": 1e20, "hpipm": 1e20}
 
 
-class QpsolversBackend:
+class QpsolversBackend(Backend):
     """A qpsolvers solver by name, called once per step with tight tolerances where it has them.
 
     Parameters
@@ -35,30 +39,31 @@ class QpsolversBackend:
     solver
         A name from ``qpsolvers.available_solvers``.
     tolerance
-        Applied to the solver's own tolerance options (see ``_TOLERANCES``).
+        Applied to the solver's own tolerance options.
     """
 
     def __init__(self, solver: str, *, tolerance: float = 1e-10) -> None:
         import qpsolvers
 
+        super().__init__(tolerance=tolerance)
         self._qpsolvers = qpsolvers
         self.solver = solver
         self.name = f"qpsolvers:{solver}"
+        self.infinity = _FINITE_INFINITY.get(solver, np.inf)
         self.options: dict[str, float | bool] = {key: tolerance for key in _TOLERANCES.get(solver, ())}
         if solver == "osqp":
             self.options.update({"polishing": False, "max_iter": 20_000})
+        self._bounds_now: tuple[FloatArray, FloatArray] | None = None
 
-    def solve(self, problem: QPProblem, *, x0: FloatArray | None = None) -> BackendResult:
-        """Solve ``problem`` through ``qpsolvers.solve_problem`` (initial guess ``x0`` where supported)."""
-        p = problem
-        qp = self._qpsolvers.Problem(P=p.H, q=p.f, G=p.G if p.m else None, h=p.h if p.m else None, lb=p.lb, ub=p.ub)
+    def _setup(self, p: QPProblem, lb: FloatArray, ub: FloatArray) -> None:
+        self._bounds_now = (lb, ub)
+
+    _update = _setup
+
+    def _solve(self, p: QPProblem, x0: FloatArray | None, time_limit: float | None) -> tuple[Any, bool, str, int]:
+        assert self._bounds_now is not None
+        lb, ub = self._bounds_now
+        qp = self._qpsolvers.Problem(P=p.H, q=p.f, G=p.G if p.m else None, h=p.h if p.m else None, lb=lb, ub=ub)
         with silenced_stdout():
-            try:
-                sol = self._qpsolvers.solve_problem(qp, solver=self.solver, initvals=x0, verbose=False, **self.options)
-            except Exception as exc:  # solvers raise their own types; report, don't crash
-                return BackendResult(None, False, f"{type(exc).__name__}: {exc}", 0)
-        x = None if sol.x is None else np.asarray(sol.x, dtype=float)
-        return BackendResult(x, bool(sol.found), "found" if sol.found else "not found", 0)
-
-    def reset(self) -> None:
-        """Nothing persistent to drop."""
+            sol = self._qpsolvers.solve_problem(qp, solver=self.solver, initvals=x0, verbose=False, **self.options)
+        return sol.x, bool(sol.found), "found" if sol.found else "not found", 0

@@ -1,0 +1,690 @@
+"""Limits computed every control period: each turns the period's `StepContext` into a box on the
+joint step ``dq`` and/or inequality rows ``G dq <= h``.
+
+A limit knows its formula and nothing else; `qpservo.ImageServo` composes them. Boxes are
+intersected in priority order (`bounds_from_limits`): when they cannot all hold (a joint outside its
+limits, or moving too fast to stop in time), a lower-priority box is relaxed to the value of the
+higher-priority ones nearest to it, and the step says so (status ``relaxed``). The priorities:
+acceleration (physics) 30, position 20, joint dampers 15, velocity 10.
+
+Built-in limits
+---------------
+`VelocityLimit`
+    ``|dq_i| <= v_max,i (dt − tau)``.
+`PositionLimit`
+    ``q_min <= q + dq <= q_max``; with ``braking=True`` also the discrete-time viability bound:
+    every joint can still stop before its limit at its acceleration limit (docs/theory.md).
+`AccelerationLimit`
+    ``|v − v_prev| <= a_max dt`` for the commanded velocity ``v = dq / (dt − tau)``.
+`JointDamper`
+    A velocity damper in the style of NEO (Haviland and Corke, RA-L 2021): inside an influence
+    distance of a limit the velocity toward it shrinks linearly to zero at a safety distance.
+`FieldOfView`
+    Rows keeping each tracked point's predicted pixel ``s + Z dq`` inside the image, less a margin:
+    soft by default (a slack keeps the problem feasible).
+
+Write your own by subclassing `Limit` and implementing ``compute(context) -> Constraint``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
+from .bounds import Bounds, intersect, motion_time
+from .errors import RangeError, ShapeError
+from .solvers.problem import DEFAULT_SOFT_WEIGHT, LinearInequality
+
+__all__ = [
+    "ACCELERATION_PRIORITY",
+    "DAMPER_PRIORITY",
+    "POSITION_PRIORITY",
+    "VELOCITY_PRIORITY",
+    "AccelerationLimit",
+    "Constraint",
+    "FieldOfView",
+    "JointDamper",
+    "Limit",
+    "PositionLimit",
+    "StepContext",
+    "VelocityLimit",
+    "bounds_from_limits",
+    "braking_velocity",
+    "make_context",
+]
+
+ACCELERATION_PRIORITY = 30
+"""Priority of `AccelerationLimit`: it is physics, so it wins every conflict."""
+POSITION_PRIORITY = 20
+"""Priority of `PositionLimit`."""
+DAMPER_PRIORITY = 15
+"""Priority of `JointDamper`."""
+VELOCITY_PRIORITY = 10
+"""Priority of `VelocityLimit`."""
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """Everything a limit or term may use in one control period (one per period, never changed).
+
+    Attributes
+    ----------
+    q
+        ``(nq,)`` configuration at the start of the period [rad].
+    v_prev
+        ``(n,)`` joint velocity commanded in the previous period [rad/s] (zeros at the start of a run).
+    dt
+        Control period [s].
+    tau
+        Compute time [s]; the step moves for ``span = dt − tau``.
+    pixels
+        ``(N, 2)`` measured pixels [px] of the points servoed on, or None (no measurement: braking).
+    depths
+        ``(N,)`` depths used in the interaction matrix [m], or None.
+    Z
+        ``(2N, n)`` image Jacobian [px/rad], or None.
+    robot
+        The robot (`qpservo.Robot`: limits, kinematics).
+    camera
+        The camera (`qpservo.Camera`), or None.
+    target
+        ``(N, 2)`` target pixels [px], or None.
+    feedforward
+        ``(N, 2)`` predicted pixel motion of the target over the period [px], or None.
+    """
+
+    q: FloatArray
+    v_prev: FloatArray
+    dt: float
+    tau: float
+    pixels: FloatArray | None
+    depths: FloatArray | None
+    Z: FloatArray | None
+    robot: Any
+    camera: Any
+    target: FloatArray | None
+    feedforward: FloatArray | None = None
+
+    @property
+    def span(self) -> float:
+        """Time left for motion, ``dt − tau`` [s]."""
+        return self.dt - self.tau
+
+    @classmethod
+    def trusted(
+        cls,
+        q: FloatArray,
+        v_prev: FloatArray,
+        dt: float,
+        tau: float,
+        pixels: FloatArray | None,
+        depths: FloatArray | None,
+        Z: FloatArray | None,
+        robot: Any,
+        camera: Any,
+        target: FloatArray | None,
+        feedforward: FloatArray | None,
+    ) -> StepContext:
+        """A context from values the caller guarantees, built without the dataclass machinery.
+
+        The servo builds one every period: this costs a tenth of the generated ``__init__`` of a frozen
+        dataclass. The result is an ordinary, frozen `StepContext`.
+        """
+        ctx = _new(cls)
+        _set(
+            ctx,
+            "__dict__",
+            {
+                "q": q,
+                "v_prev": v_prev,
+                "dt": dt,
+                "tau": tau,
+                "pixels": pixels,
+                "depths": depths,
+                "Z": Z,
+                "robot": robot,
+                "camera": camera,
+                "target": target,
+                "feedforward": feedforward,
+            },
+        )
+        return ctx
+
+
+_new = object.__new__
+_set = object.__setattr__
+
+
+def make_context(
+    robot: Any,
+    q: ArrayLike,
+    *,
+    dt: float,
+    tau: float = 0.0,
+    v_prev: ArrayLike | None = None,
+    camera: Any = None,
+    pixels: ArrayLike | None = None,
+    depths: ArrayLike | None = None,
+    Z: ArrayLike | None = None,
+    target: ArrayLike | None = None,
+    feedforward: ArrayLike | None = None,
+) -> StepContext:
+    """A checked `StepContext`, for calling limits and terms outside a servo (tests, your own loop).
+
+    Parameters
+    ----------
+    robot
+        The robot.
+    q
+        ``(nq,)`` configuration [rad].
+    dt, tau
+        Control period and compute time [s], ``0 <= tau < dt``.
+    v_prev
+        ``(n,)`` previous joint velocity [rad/s]; default zeros.
+    camera, pixels, depths, Z, target, feedforward
+        The image part, optional: ``(N, 2)`` [px], ``(N,)`` [m], ``(2N, n)`` [px/rad], ``(N, 2)`` [px],
+        ``(N, 2)`` [px].
+
+    Returns
+    -------
+    StepContext
+
+    Raises
+    ------
+    ShapeError, NonFiniteError, TimingError
+        Naming the argument.
+    """
+    motion_time(dt, tau)
+    qa = robot.check_q(q).copy()
+    n = robot.n
+    vp = np.zeros(n) if v_prev is None else as_float_array(v_prev, "v_prev", (n,), units="[rad/s]").copy()
+    uv = None if pixels is None else as_float_array(pixels, "pixels", (None, 2), units="[px]").copy()
+    npts = None if uv is None else uv.shape[0]
+    z = None if depths is None else as_float_array(depths, "depths", (npts,), units="[m]").copy()
+    Za = None if Z is None else as_float_array(Z, "Z", (None if npts is None else 2 * npts, n), units="[px/rad]").copy()
+    tg = None if target is None else as_float_array(target, "target", (npts, 2), units="[px]").copy()
+    ff = None if feedforward is None else as_float_array(feedforward, "feedforward", (npts, 2), units="[px]").copy()
+    return StepContext(qa, vp, float(dt), float(tau), uv, z, Za, robot, camera, tg, ff)
+
+
+class Constraint(NamedTuple):
+    """What a limit asks of one step.
+
+    Attributes
+    ----------
+    lb, ub
+        ``(n,)`` box on ``dq`` [rad] (``±inf`` for no bound on a side), or None for no box.
+    rows
+        Inequality rows on ``dq``, or None.
+    """
+
+    lb: FloatArray | None = None
+    ub: FloatArray | None = None
+    rows: LinearInequality | None = None
+
+
+def _constraint(fields: tuple[FloatArray | None, FloatArray | None, LinearInequality | None]) -> Constraint:
+    """A `Constraint` from its three fields, without the named tuple's Python-level ``__new__``."""
+    return tuple.__new__(Constraint, fields)
+
+
+class Limit:
+    """Base of the limits: ``compute(context) -> Constraint`` each period.
+
+    Subclasses set ``name`` and ``priority`` (the higher wins a conflict between boxes) and implement
+    `compute`; `check` validates a limit against the robot and camera once, when a servo is built.
+    Set ``needs_image = True`` if the limit uses the image (``context.Z``, ``context.pixels``): it is
+    then skipped on periods without a measurement (braking steps).
+
+    A user's limit's output is checked every period (shapes, finite values); the built-in limits
+    are trusted (``trusted = True``): set it only if your limit guarantees both.
+    """
+
+    name: str = "limit"
+    priority: int = 0
+    needs_image: bool = False
+    trusted: bool = False
+
+    def check(self, robot: Any, camera: Any) -> None:
+        """Raise a typed error if this limit cannot be used with ``robot`` and ``camera``.
+
+        Parameters
+        ----------
+        robot
+            The servo's robot.
+        camera
+            The servo's camera.
+        """
+
+    def compute(self, context: StepContext) -> Constraint:
+        """The box and/or rows for this period.
+
+        Parameters
+        ----------
+        context
+            The period's context.
+
+        Returns
+        -------
+        Constraint
+        """
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class VelocityLimit(Limit):
+    """``|dq_i| <= v_max,i (dt − tau)``: the robot's velocity limits over the time left for motion.
+
+    Parameters
+    ----------
+    scale
+        Fraction of the robot's velocity limits to allow, in (0, 1].
+    """
+
+    name = "velocity"
+    priority = VELOCITY_PRIORITY
+    trusted = True
+
+    def __init__(self, *, scale: float = 1.0) -> None:
+        s = positive_float(scale, "scale", what="a fraction of the velocity limits")
+        if s > 1.0:
+            raise RangeError(f"scale: expected a fraction of the velocity limits in (0, 1], got {s}")
+        self.scale = s
+
+    def compute(self, context: StepContext) -> Constraint:
+        """``±scale · v_max (dt − tau)``."""
+        vel = context.robot.limits.v_max * (self.scale * (context.dt - context.tau))
+        return _constraint((-vel, vel, None))
+
+    def __repr__(self) -> str:
+        return f"VelocityLimit(scale={self.scale!r})"
+
+
+def braking_velocity(distance: float, accel: float, dt: float, span: float) -> float:
+    """The largest velocity [rad/s] from which a joint ``distance`` [rad] short of its limit can still stop.
+
+    The discrete-time viability bound of `PositionLimit` (``braking=True``). Over this period the
+    joint moves ``v · span``; afterwards its velocity can fall by at most ``A = accel · dt`` a period,
+    each later period lasting at most ``dt`` (τ >= 0). Stopping from ``v`` then takes the distance
+    ``g(v) = v·span + dt·Σ_{j>=1} max(v − jA, 0)``, which is continuous, increasing and piecewise
+    linear; the bound is the largest ``v`` with ``g(v) <= distance``.
+
+    Parameters
+    ----------
+    distance
+        Distance to the limit [rad] (<= 0: the joint is at or past it; the bound is 0).
+    accel
+        Acceleration limit [rad/s²], > 0 and finite.
+    dt
+        Control period [s].
+    span
+        Time left for motion this period, ``dt − tau`` [s].
+
+    Returns
+    -------
+    float
+        The velocity bound [rad/s], >= 0.
+    """
+    if distance <= 0.0:
+        return 0.0
+    A = accel * dt
+    # Breakpoints v = mA: g(mA) = m A span + dt A m(m − 1)/2. The largest m with g(mA) <= distance:
+    half = 0.5 * dt * A
+    beta = A * span - half
+    m = math.floor((-beta + math.sqrt(beta * beta + 4.0 * half * distance)) / (2.0 * half))
+    m = max(m, 0)
+    while m > 0 and m * A * span + half * m * (m - 1) > distance:
+        m -= 1
+    while (m + 1) * A * span + half * (m + 1) * m <= distance:
+        m += 1
+    # On [mA, (m + 1)A]: g(v) = v (span + m dt) − dt A m (m + 1)/2.
+    v = (distance + half * m * (m + 1)) / (span + m * dt)
+    return min(v, (m + 1) * A)
+
+
+class PositionLimit(Limit):
+    """``q_min <= q + dq <= q_max``, and with ``braking`` the viability bound.
+
+    A joint already outside its limits may move back in (or stay), never further out: its bound on
+    the outward side is 0. With ``braking=True`` (which needs finite acceleration limits) each joint's
+    velocity toward a limit is also bounded by `braking_velocity`, so that it can still stop before the
+    limit at its acceleration limit: the position box alone is not safe when decelerations are bounded.
+    """
+
+    name = "position"
+    priority = POSITION_PRIORITY
+    trusted = True
+
+    def __init__(self, *, braking: bool = False) -> None:
+        self.braking = bool(braking)
+
+    def check(self, robot: Any, camera: Any) -> None:
+        """With braking, the robot needs finite acceleration limits."""
+        if self.braking and not np.isfinite(robot.a_max).all():
+            raise RangeError(
+                "limits: PositionLimit(braking=True) needs finite acceleration limits (robot.a_max); "
+                "give acceleration_limits= to Robot.from_urdf"
+            )
+
+    def compute(self, context: StepContext) -> Constraint:
+        """The position box, with braking the viability bound too."""
+        robot = context.robot
+        if robot.simple:
+            q = context.q
+            lb = np.minimum(robot.limits.q_min - q, 0.0)
+            ub = np.maximum(robot.limits.q_max - q, 0.0)
+        else:
+            below, above = robot.position_margins(context.q)
+            lb = np.minimum(-below, 0.0)
+            ub = np.maximum(above, 0.0)
+        if not self.braking:
+            return _constraint((lb, ub, None))
+        dt = context.dt
+        span = dt - context.tau
+        lo = lb.tolist()
+        hi = ub.tolist()
+        acc = robot.a_max.tolist()
+        for i, a in enumerate(acc):
+            if hi[i] != math.inf:
+                hi[i] = min(hi[i], braking_velocity(hi[i], a, dt, span) * span)
+            if lo[i] != -math.inf:
+                lo[i] = max(lo[i], -braking_velocity(-lo[i], a, dt, span) * span)
+        return Constraint(np.array(lo), np.array(hi))
+
+    def __repr__(self) -> str:
+        return f"PositionLimit(braking={self.braking!r})"
+
+
+class AccelerationLimit(Limit):
+    """``|v − v_prev| <= a_max dt``: the commanded velocity ``v = dq / (dt − tau)`` changes by at
+    most the acceleration limit over one period (``v_prev = 0`` at the start of a run).
+
+    Needs finite acceleration limits (``robot.a_max``).
+
+    Parameters
+    ----------
+    scale
+        Fraction of the robot's acceleration limits to allow, in (0, 1].
+    """
+
+    name = "acceleration"
+    priority = ACCELERATION_PRIORITY
+    trusted = True
+
+    def __init__(self, *, scale: float = 1.0) -> None:
+        s = positive_float(scale, "scale", what="a fraction of the acceleration limits")
+        if s > 1.0:
+            raise RangeError(f"scale: expected a fraction of the acceleration limits in (0, 1], got {s}")
+        self.scale = s
+
+    def check(self, robot: Any, camera: Any) -> None:
+        """The robot needs finite acceleration limits."""
+        if not np.isfinite(robot.a_max).all():
+            raise RangeError(
+                "limits: AccelerationLimit needs finite acceleration limits (robot.a_max); "
+                "give acceleration_limits= to Robot.from_urdf"
+            )
+
+    def compute(self, context: StepContext) -> Constraint:
+        """``(v_prev ± scale · a_max dt)(dt − tau)``."""
+        span = context.dt - context.tau
+        change = context.robot.a_max * (self.scale * context.dt * span)
+        centre = context.v_prev * span
+        return Constraint(centre - change, centre + change)
+
+    def __repr__(self) -> str:
+        return f"AccelerationLimit(scale={self.scale!r})"
+
+
+class JointDamper(Limit):
+    """A velocity damper on each joint limit, after NEO (Haviland and Corke, RA-L 2021).
+
+    With ``ρ`` the distance from a joint to a limit, inside the influence distance ``ρ_i`` the joint's
+    velocity toward that limit is bounded by ``ξ (ρ − ρ_s) / (ρ_i − ρ_s)``, which falls linearly to
+    zero at the safety distance ``ρ_s`` (and inside it, turns into a push away). The rate
+    ``ξ / (ρ_i − ρ_s)`` is capped at ``1 / (dt − tau)``, so one period never crosses ``ρ_s``: with
+    bounded accelerations the approach is monotone, without chatter.
+
+    Parameters
+    ----------
+    influence
+        ``ρ_i`` [rad] (a number, or one per joint), > ``safety``.
+    safety
+        ``ρ_s`` [rad], >= 0.
+    gain
+        ``ξ`` [rad/s], > 0: the velocity bound at the influence distance.
+    """
+
+    name = "damper"
+    priority = DAMPER_PRIORITY
+    trusted = True
+
+    def __init__(
+        self, *, influence: float | ArrayLike = 0.3, safety: float | ArrayLike = 0.05, gain: float = 1.0
+    ) -> None:
+        infl = np.asarray(
+            as_float_array(influence, "influence", (None,) * np.ndim(influence), units="[rad]"), dtype=float
+        )
+        safe = np.asarray(as_float_array(safety, "safety", (None,) * np.ndim(safety), units="[rad]"), dtype=float)
+        if (safe < 0.0).any():
+            raise RangeError(f"safety: expected a safety distance >= 0 rad, got {safe.tolist()}")
+        try:
+            too_small = bool((infl <= safe).any())
+        except ValueError:
+            raise ShapeError(
+                f"influence, safety: expected numbers or matching (n,) arrays, got {infl.shape} and {safe.shape}"
+            ) from None
+        if too_small:
+            raise RangeError(
+                f"influence: expected an influence distance > the safety distance {safe.tolist()} rad, "
+                f"got {infl.tolist()}"
+            )
+        self.influence = infl
+        self.safety = safe
+        self.gain = positive_float(gain, "gain", what="a damper gain", units="rad/s")
+
+    def check(self, robot: Any, camera: Any) -> None:
+        """Per-joint distances must have one value per joint."""
+        for name, arr in (("influence", self.influence), ("safety", self.safety)):
+            if arr.ndim == 1 and arr.shape[0] != robot.n:
+                raise ShapeError(f"{name}: expected a number or ({robot.n},) [rad], got {arr.shape}")
+
+    def compute(self, context: StepContext) -> Constraint:
+        """The damped box: ``dq >= −k (ρ_low − ρ_s) span`` near q_min, ``dq <= k (ρ_up − ρ_s) span`` near q_max."""
+        robot = context.robot
+        span = context.dt - context.tau
+        rate = np.minimum(self.gain / (self.influence - self.safety), 1.0 / span)
+        low, up = robot.position_margins(context.q)
+        lb = np.where(low < self.influence, -rate * (low - self.safety) * span, -np.inf)
+        ub = np.where(up < self.influence, rate * (up - self.safety) * span, np.inf)
+        return Constraint(np.asarray(lb, dtype=np.float64), np.asarray(ub, dtype=np.float64))
+
+    def __repr__(self) -> str:
+        return f"JointDamper(influence={self.influence.tolist()}, safety={self.safety.tolist()}, gain={self.gain!r})"
+
+
+class FieldOfView(Limit):
+    """Rows keeping each tracked point's predicted pixel inside the image, ``margin`` px from the border.
+
+    The prediction is ``s + Z dq`` (plus the target's predicted motion when a feed-forward is given):
+    ``4N`` rows ``[Z; −Z] dq <= [hi − s; s − lo]``, rebuilt every period, with the image spanning
+    ``[−0.5, width − 0.5] × [−0.5, height − 0.5]`` px. Soft by default: a slack (largest violation,
+    penalised by ``weight``) keeps the problem feasible when the points cannot all be kept in, and
+    the step reports it (`Step.slack`, px).
+
+    Parameters
+    ----------
+    margin
+        Distance from the border [px], >= 0 and less than half the image's smaller side.
+    soft
+        Allow a penalised slack (True) or make the rows hard.
+    weight
+        Weight of the squared slack relative to the squared pixel error, > 0.
+    """
+
+    name = "field of view"
+    priority = 0
+    needs_image = True
+    trusted = True
+
+    def __init__(self, *, margin: float = 10.0, soft: bool = True, weight: float = DEFAULT_SOFT_WEIGHT) -> None:
+        m = as_finite_float(margin, "margin", units="px")
+        if m < 0.0:
+            raise RangeError(f"margin: expected a distance from the image border >= 0 px, got {m}")
+        self.margin = m
+        self.soft = bool(soft)
+        self.weight = positive_float(weight, "weight", what="a slack weight")
+        self._box: tuple[FloatArray, FloatArray] | None = None
+        self._shape: tuple[int, int, int] = (0, 0, 0)
+
+    def check(self, robot: Any, camera: Any) -> None:
+        """The camera needs an image size, and the margin must leave room inside it."""
+        width = getattr(camera, "width", None)
+        height = getattr(camera, "height", None)
+        if width is None or height is None:
+            raise RangeError("limits: FieldOfView needs a camera with an image size (width, height) [px]")
+        if self.margin >= 0.5 * min(width, height):
+            raise RangeError(
+                f"margin: expected a margin less than half the image's smaller side ({0.5 * min(width, height)} px), "
+                f"got {self.margin}"
+            )
+
+    def _limits(self, camera: Any, n_points: int) -> tuple[FloatArray, FloatArray]:
+        key = (int(camera.width), int(camera.height), n_points)
+        if self._box is None or self._shape != key:
+            hi = np.tile([camera.width - 0.5 - self.margin, camera.height - 0.5 - self.margin], n_points)
+            lo = np.full(2 * n_points, -0.5 + self.margin)
+            self._box = (hi, lo)
+            self._shape = key
+        return self._box
+
+    def compute(self, context: StepContext) -> Constraint:
+        """The ``4N`` rows, or nothing on a period without a measurement."""
+        Z, pixels = context.Z, context.pixels
+        if Z is None or pixels is None:
+            return Constraint()
+        hi, lo = self._limits(context.camera, pixels.shape[0])
+        s = pixels.ravel()
+        if context.feedforward is not None:
+            s = s + context.feedforward.ravel()
+        G = np.concatenate((Z, -Z))
+        h = np.concatenate((hi - s, s - lo))
+        return Constraint(rows=LinearInequality(G, h, self.soft, self.weight, self.name))
+
+    def __repr__(self) -> str:
+        return f"FieldOfView(margin={self.margin!r}, soft={self.soft!r}, weight={self.weight!r})"
+
+
+def _check_box(limit: Limit, c: Constraint, n: int) -> None:
+    """Check a user's limit's box (shapes, no NaN, lb <= ub)."""
+    name = f"limit {limit.name!r}"
+    for side, arr in (("lb", c.lb), ("ub", c.ub)):
+        if arr is None:
+            continue
+        if type(arr) is not np.ndarray or arr.dtype != np.float64 or arr.shape != (n,):
+            raise ShapeError(f"{name}: expected its {side} as a float64 ({n},) array [rad], got {arr!r}")
+        if np.isnan(arr).any():
+            raise ShapeError(f"{name}: its {side} has NaN: {arr.tolist()}")
+    if c.lb is not None and c.ub is not None and (c.lb > c.ub).any():
+        raise ShapeError(f"{name}: expected lb <= ub, got lb = {c.lb.tolist()}, ub = {c.ub.tolist()}")
+
+
+def bounds_from_limits(
+    limits: Sequence[Limit], context: StepContext
+) -> tuple[Bounds, list[LinearInequality], list[str]]:
+    """The period's box, rows and relaxations from ``limits`` (highest priority first).
+
+    Boxes are intersected in priority order. Where a box cannot be met together with the
+    higher-priority ones, it is relaxed on that joint to the nearest value they allow.
+
+    Parameters
+    ----------
+    limits
+        The limits, sorted by descending ``priority``.
+    context
+        The period's context (``context.Z is None`` on a braking step: image limits are skipped).
+
+    Returns
+    -------
+    bounds
+        The intersected box, with the velocity and acceleration boxes the baselines use and
+        ``previous = v_prev (dt − tau)``.
+    rows
+        The limits' inequality rows.
+    relaxed
+        What was relaxed, one text per limit and joint set (empty when everything held).
+    """
+    n = context.v_prev.shape[0]
+    lb: FloatArray | None = None
+    ub: FloatArray | None = None
+    vlb = vub = alb = aub = None
+    rows: list[LinearInequality] = []
+    relaxed: list[str] = []
+    braking = context.Z is None
+    for limit in limits:
+        if braking and limit.needs_image:
+            continue
+        c = limit.compute(context)
+        if not limit.trusted:
+            _check_box(limit, c, n)
+        if c.rows is not None:
+            rows.append(c.rows)
+        lo, hi = c.lb, c.ub
+        if lo is None and hi is None:
+            continue
+        if lo is None or hi is None:
+            neg, pos = _infinite(n)
+            lo = neg if lo is None else lo
+            hi = pos if hi is None else hi
+        name = limit.name
+        if name == "velocity":
+            vlb, vub = lo, hi
+        elif name == "acceleration":
+            alb, aub = lo, hi
+        if lb is None or ub is None:
+            lb, ub = lo, hi
+            continue
+        lb, ub, conflict = intersect(lb, ub, lo, hi)
+        if conflict is not None:
+            relaxed.append(f"{name} limit relaxed on joints {np.flatnonzero(conflict).tolist()}")
+    neg, pos = _infinite(n)
+    if lb is None or ub is None:
+        lb, ub = neg, pos
+    if alb is None or aub is None:
+        # Without acceleration limits the acceleration-aware baseline has nothing to keep: zeros.
+        alb, aub, previous = neg, pos, _zeros(n)
+    else:
+        previous = context.v_prev * (context.dt - context.tau)
+    bounds = Bounds.trusted(lb, ub, neg if vlb is None else vlb, pos if vub is None else vub, alb, aub, previous)
+    return bounds, rows, relaxed
+
+
+_CONSTANTS: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _constants(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Shared read-only ``-inf``, ``+inf`` and zero vectors of length ``n``."""
+    c = _CONSTANTS.get(n)
+    if c is None:
+        neg, pos, zero = np.full(n, -math.inf), np.full(n, math.inf), np.zeros(n)
+        for a in (neg, pos, zero):
+            a.flags.writeable = False
+        c = _CONSTANTS[n] = (neg, pos, zero)
+    return c
+
+
+def _infinite(n: int) -> tuple[FloatArray, FloatArray]:
+    c = _constants(n)
+    return c[0], c[1]
+
+
+def _zeros(n: int) -> FloatArray:
+    return _constants(n)[2]
