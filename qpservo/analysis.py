@@ -73,6 +73,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
+from .bounds import motion_time
 from .errors import RangeError, ShapeError, TimingError
 
 if TYPE_CHECKING:
@@ -108,13 +109,9 @@ def _check_gain(gain: float) -> float:
 
 
 def _check_timing(dt: float, tau: float) -> tuple[float, float]:
-    period = as_finite_float(dt, "dt", units="s")
-    if period <= 0.0:
-        raise TimingError(f"dt: expected a control period > 0 s, got {period}")
-    latency = as_finite_float(tau, "tau", units="s")
-    if latency < 0.0 or latency >= period:
-        raise TimingError(f"tau: expected a compute time 0 <= tau < dt = {period} s, got {latency}")
-    return period, latency
+    span = motion_time(dt, tau)  # the one dt/tau check
+    period = float(dt)
+    return period, period - span
 
 
 def _check_delta(delta: float) -> float:
@@ -347,7 +344,7 @@ def max_stable_gain(delta: float, *, method: Literal["closed", "numeric"] = "clo
     if method == "numeric":
         return _max_stable_gain_numeric(d, tol)
     if method != "closed":
-        raise ShapeError(f"method: expected 'closed' or 'numeric', got {method!r}")
+        raise RangeError(f"method: expected 'closed' or 'numeric', got {method!r}")
     if d <= 0.25:
         return 2.0 / (1.0 - 2.0 * d)
     return 1.0 / d
@@ -380,7 +377,7 @@ def stable_gain_table(
     """
     if delta is None:
         if int(num) != num or num < 1:
-            raise ShapeError(f"num: expected a whole number >= 1 of table rows, got {num!r}")
+            raise RangeError(f"num: expected a whole number >= 1 of table rows, got {num!r}")
         deltas = np.arange(int(num)) / float(num)
     else:
         deltas = as_float_array(delta, "delta", (None,))
@@ -437,7 +434,7 @@ def steady_state_error(
     elif units == "px/period":
         w = speed
     else:
-        raise ShapeError(f"units: expected 'px/s' or 'px/period', got {units!r}")
+        raise RangeError(f"units: expected 'px/s' or 'px/period', got {units!r}")
     if not _is_stable(lam, latency / period):
         return np.full_like(w, np.nan)
     return w / lam
@@ -587,9 +584,9 @@ def constant_velocity_segments(
     a_tol = as_finite_float(atol, "atol", units="px")
     r_tol = as_finite_float(rtol, "rtol")
     if a_tol < 0.0 or r_tol < 0.0:
-        raise ShapeError(f"atol, rtol: expected tolerances >= 0, got atol={a_tol}, rtol={r_tol}")
+        raise RangeError(f"atol, rtol: expected tolerances >= 0, got atol={a_tol}, rtol={r_tol}")
     if int(min_length) != min_length or min_length < 1:
-        raise ShapeError(f"min_length: expected a whole number of steps >= 1, got {min_length!r}")
+        raise RangeError(f"min_length: expected a whole number of steps >= 1, got {min_length!r}")
     rows = d if d.ndim == 2 else d[:, None]
     starts: list[int] = []
     stops: list[int] = []

@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import LogFormatter
 
-from .errors import ShapeError
+from .errors import RangeError, ShapeError
 
 if TYPE_CHECKING:
     from .analysis import TrackingPrediction
@@ -121,7 +121,7 @@ def save_figure(fig: Figure, path: _PathLike) -> Path:
     out = Path(path)
     suffix = out.suffix.lower()
     if suffix not in FIGURE_FORMATS:
-        raise ShapeError(f"path: expected a file name ending in one of {FIGURE_FORMATS}, got {str(path)!r}")
+        raise RangeError(f"path: expected a file name ending in one of {FIGURE_FORMATS}, got {str(path)!r}")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, format=suffix[1:], dpi=_DPI)
     return out
@@ -647,7 +647,7 @@ def figure_to_csv(fig: Figure, path: _PathLike, *, layout: Literal["auto", "wide
         If ``layout="wide"`` and the lines do not share their x samples, or ``layout`` is unknown.
     """
     if layout not in ("auto", "wide", "long"):
-        raise ShapeError(f"layout: expected 'auto', 'wide' or 'long', got {layout!r}")
+        raise RangeError(f"layout: expected 'auto', 'wide' or 'long', got {layout!r}")
     columns: dict[tuple[str, str, str, str], tuple[list[float], list[float]]] = {}
     for p in figure_data(fig):
         xs, ys = columns.setdefault((p.panel, p.xlabel, p.ylabel, p.series), ([], []))

@@ -16,7 +16,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_float_array
-from .errors import SequenceFormatError, ShapeError
+from .errors import MissingFileError, RangeError, SequenceFormatError, ShapeError
 
 __all__ = [
     "MARKER_START",
@@ -100,13 +100,15 @@ def load_sequence(sequence: str | PathLike[str]) -> FloatArray:
     SequenceFormatError
         For a malformed file, naming the file and the line.
     """
+    if not isinstance(sequence, (str, PathLike)):
+        raise ShapeError(f"sequence: expected one of {SEQUENCE_NAMES} or the path of a motion file, got {sequence!r}")
     if isinstance(sequence, str) and sequence.lower() in SEQUENCE_NAMES:
         name = sequence.lower().capitalize()
         resource = files("qpservo") / "data" / "motions" / f"MarkerMotion{name}.txt"
         return _parse(resource.read_text(encoding="ascii"), f"MarkerMotion{name}.txt")
     path = Path(sequence)
     if not path.is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"sequence: expected one of {SEQUENCE_NAMES} or the path of a motion file, got {str(sequence)!r}"
         )
     return _parse(path.read_text(encoding="utf-8", errors="replace"), str(path))
@@ -133,7 +135,7 @@ def marker_points(points: int | ArrayLike) -> FloatArray:
     """
     if isinstance(points, (int, np.integer)) and not isinstance(points, bool):
         if int(points) not in _POINT_SETS:
-            raise ShapeError(f"points: expected 1, 3, 4 or an (N, 3) array [m], got {points}")
+            raise RangeError(f"points: expected 1, 3, 4 or an (N, 3) array [m], got {points}")
         return _POINT_SETS[int(points)].copy()
     arr = as_float_array(points, "points", (None, 3), units="[m]")
     if arr.shape[0] == 0:

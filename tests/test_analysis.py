@@ -260,9 +260,9 @@ def test_other_bad_arguments() -> None:
         an.steady_state_error([1.0, np.inf], 1.0, DT)
     with pytest.raises(NonFiniteError):
         an.constant_velocity_segments([0.0, np.nan])
-    with pytest.raises(ShapeError):
+    with pytest.raises(RangeError):
         an.constant_velocity_segments([0.0, 1.0], atol=-1.0)
-    with pytest.raises(ShapeError):
+    with pytest.raises(RangeError):
         an.constant_velocity_segments([0.0, 1.0], min_length=0)
-    with pytest.raises(ShapeError):
+    with pytest.raises(RangeError):
         an.stable_gain_table(num=0)

@@ -179,3 +179,16 @@ def test_bounds_copy_their_arrays() -> None:
     b = Bounds(lb, ub)
     lb[0] = 5.0
     assert b.lb[0] == -1.0
+
+
+def test_bounds_accept_array_likes_and_store_read_only_float_arrays() -> None:
+    """Review defect: fields typed FloatArray held whatever was passed (lists)."""
+    b = Bounds([-1, -2], [1, 2])
+    for name in ("lb", "ub", "velocity_lb", "velocity_ub", "acceleration_lb", "acceleration_ub", "previous"):
+        arr = getattr(b, name)
+        assert isinstance(arr, np.ndarray) and arr.dtype == np.float64 and arr.shape == (2,)
+        assert not arr.flags.writeable
+    with pytest.raises(AttributeError):
+        b.lb = np.zeros(2)  # type: ignore[misc]
+    np.testing.assert_array_equal(b.acceleration_lb, -np.inf)
+    np.testing.assert_array_equal(b.previous, 0.0)

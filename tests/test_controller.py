@@ -91,3 +91,123 @@ def test_lists_and_overflowing_inputs_get_named_errors() -> None:
         ImageServo(robot, camera, QP("daqp"), target=np.zeros((0, 2)))
     with pytest.raises(ShapeError, match="solver"):
         ImageServo(robot, camera, None, target=pixels)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------- per-period limits and terms
+
+
+def _moving_marker_run(servo: ImageServo, steps: int = 40) -> list[np.ndarray]:
+    """Steps of a servo following a marker that drifts, from the recorded start: (q, pixels) each period."""
+    robot, camera = servo.robot, servo.camera
+    world0 = marker_points(3) @ MARKER_START[:3, :3].T + MARKER_START[:3, 3]
+    q = np.array(robot.home)
+    out = []
+    for k in range(steps):
+        world = world0 + np.array([0.004 * k, -0.003 * k, 0.001 * k])
+        task = image_task(robot, camera, q, world)
+        step = servo.step(q, task.pixels, dt=0.01, tau=0.001, deadline=None).step
+        out.append(step.dq)
+        q = robot.integrate(q, step.dq)
+    return out
+
+
+class _Fresh:
+    """A solver that builds a new QP for every period (no workspace, no warm start)."""
+
+    name = "fresh"
+
+    def __init__(self, backend: str) -> None:
+        self.backend = backend
+
+    def solve_trusted(self, *args):  # type: ignore[no-untyped-def]
+        return QP(self.backend).solve_trusted(*args)
+
+    def solve(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        return QP(self.backend).solve(*args, **kwargs)
+
+    def reset(self) -> None:
+        pass
+
+
+def test_limits_and_terms_that_change_every_period_match_a_fresh_solver_each_period() -> None:
+    """No stale workspace: the warm solver's steps equal those of a new solver built every period."""
+    from qpservo.limits import AccelerationLimit, FieldOfView, PositionLimit, VelocityLimit
+    from qpservo.terms import Posture
+
+    robot, camera = pa10(), pa10_camera()
+    limits = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit(), FieldOfView(margin=300.0))
+    for backend in ("daqp", "proxqp", "osqp"):
+        warm = ImageServo(robot, camera, QP(backend), target=_start_pixels(), limits=limits, terms=(Posture(),))
+        fresh_servo = ImageServo(robot, camera, QP(backend), target=_start_pixels(), limits=limits, terms=(Posture(),))
+
+        fresh_servo.solver = _Fresh(backend)  # type: ignore[assignment]
+        a, b = _moving_marker_run(warm), _moving_marker_run(fresh_servo)
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            np.testing.assert_allclose(x, y, atol=1e-7, err_msg=f"{backend}, period {k}")
+
+
+def test_step_dq_is_the_callers_own_array() -> None:
+    """Review defect: Step.dq was the solver's warm-start array (step.dq *= 0.5 changed the next solve)."""
+    robot, camera = pa10(), pa10_camera()
+    pixels = _start_pixels() + 30.0
+    for solver in (QP("daqp"), QP("osqp"), PseudoInverse()):
+        a = ImageServo(robot, camera, solver, target=_start_pixels())
+        first = a.step(robot.home, pixels, dt=0.005)
+        dq = first.step.dq
+        dq *= 0.5  # the caller changes its own array in place
+        first.Z[:] = 0.0
+        second = a.step(robot.home, pixels, dt=0.005, v_prev=np.zeros(robot.n))
+        fresh = ImageServo(
+            robot,
+            camera,
+            type(solver)() if isinstance(solver, PseudoInverse) else QP(solver.backend_name),
+            target=_start_pixels(),
+        )
+        fresh.step(robot.home, pixels, dt=0.005)
+        reference = fresh.step(robot.home, pixels, dt=0.005, v_prev=np.zeros(robot.n))
+        np.testing.assert_allclose(second.step.dq, reference.step.dq, atol=1e-12)
+
+
+def test_assigning_a_solver_takes_effect() -> None:
+    """Review defect: servo.solver = PseudoInverse() had no effect (the bound method was cached)."""
+    robot, camera = pa10(), pa10_camera()
+    servo = ImageServo(robot, camera, QP("daqp"), target=_start_pixels())
+    pixels = _start_pixels() + 200.0
+    assert servo.step(robot.home, pixels, dt=0.005).step.status.value == "optimal"
+    servo.solver = PseudoInverse()
+    step = servo.step(robot.home, pixels, dt=0.005).step
+    assert step.status.value == "saturated"  # the baseline's status: the new solver ran
+    with pytest.raises(ShapeError, match="solver"):
+        servo.solver = object()  # type: ignore[assignment]
+
+
+def test_partial_detections_servo_on_the_points_found() -> None:
+    robot, camera = pa10(), pa10_camera()
+    target = _start_pixels()
+    servo = ImageServo(robot, camera, QP("daqp"), target=target)
+    pixels = target + 5.0
+    pixels[1] = np.nan
+    out = servo.step(robot.home, pixels, dt=0.02)
+    assert out.Z.shape == (4, robot.n) and out.dU.shape == (4,)
+    full = ImageServo(robot, camera, QP("daqp"), target=target[[0, 2]]).step(robot.home, pixels[[0, 2]], dt=0.02)
+    np.testing.assert_allclose(out.step.dq, full.step.dq, atol=1e-12)
+    lost = servo.step(robot.home, np.full((3, 2), np.nan), dt=0.02)
+    assert lost.step.status.value == "lost"
+    assert np.all(lost.step.dq == 0.0)  # velocity and position limits only: a full stop, as in 2016
+
+
+def test_braking_with_acceleration_limits_slows_at_the_allowed_rate() -> None:
+    from qpservo.limits import AccelerationLimit, PositionLimit, VelocityLimit
+
+    robot, camera = pa10(), pa10_camera()
+    limits = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit())
+    servo = ImageServo(robot, camera, QP("daqp"), target=_start_pixels(), limits=limits)
+    v = 0.5 * robot.v_max * np.array([1, -1, 1, -1, 1, -1, 1])
+    dt = 0.01
+    out = servo.brake(robot.home, dt=dt, v_prev=v)
+    assert out.step.status.value == "lost"
+    v_next = out.step.dq / dt
+    # Each joint slows by exactly a_max dt (or stops): as hard as allowed, never harder.
+    expected = np.sign(v) * np.maximum(np.abs(v) - robot.a_max * dt, 0.0)
+    np.testing.assert_allclose(v_next, expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(servo.v_prev, v_next)

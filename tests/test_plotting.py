@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from qpservo import analysis as an
 from qpservo import plotting
-from qpservo.errors import ShapeError
+from qpservo.errors import RangeError, ShapeError
 from qpservo.models import pa10, pa10_camera
 from qpservo.sim import simulate
 from qpservo.solvers import QP, PseudoInverse
@@ -154,7 +154,7 @@ def test_plot_prediction(traces: dict[str, Trace], tmp_path: Path) -> None:
 def test_save_svg_and_reject_other_suffixes(traces: dict[str, Trace], tmp_path: Path) -> None:
     plotting.plot_joints(traces["qp"], path=tmp_path / "sub" / "joints.svg")
     assert (tmp_path / "sub" / "joints.svg").read_text(encoding="utf-8").lstrip().startswith("<?xml")
-    with pytest.raises(ShapeError, match=r"\.png"):
+    with pytest.raises(RangeError, match=r"\.png"):
         plotting.plot_joints(traces["qp"], path=tmp_path / "joints.jpg")
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from qpservo.errors import SequenceFormatError, ShapeError
+from qpservo.errors import RangeError, SequenceFormatError, ShapeError
 from qpservo.sequences import (
     MARKER_START,
     SEQUENCE_NAMES,
@@ -108,7 +108,7 @@ def test_point_sets() -> None:
     np.testing.assert_allclose(four[0], [0.0525, -0.0525, 0.0])
     custom = marker_points([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
     assert custom.shape == (2, 3)
-    with pytest.raises(ShapeError, match="points"):
+    with pytest.raises(RangeError, match="points"):
         marker_points(2)
     with pytest.raises(ShapeError, match="points"):
         marker_points([[0.0, 0.0]])

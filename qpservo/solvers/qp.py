@@ -88,7 +88,7 @@ class QP(CheckedSolver):
     solver_regularization
         The same weight in the (scaled) problem handed to the backend, ``>= regularization``: large
         enough for the backend's numerics; the exact step then makes the answer that of
-        ``regularization``.
+        ``regularization``. Default: 1e-9 or ``regularization``, whichever is larger.
     tolerance
         Backend tolerance (feasibility/optimality, in the solver's own sense), > 0.
     warm_active_set
@@ -109,13 +109,15 @@ class QP(CheckedSolver):
         backend: str | QPBackend = "daqp",
         *,
         regularization: float = 1e-13,
-        solver_regularization: float = 1e-9,
+        solver_regularization: float | None = None,
         tolerance: float = 1e-10,
         warm_active_set: bool = True,
         polish: bool = True,
         strict: bool = False,
     ) -> None:
         reg = positive_float(regularization, "regularization", what="a relative weight")
+        if solver_regularization is None:
+            solver_regularization = max(1e-9, reg)
         sreg = as_finite_float(solver_regularization, "solver_regularization")
         if sreg < reg:
             raise RangeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")

@@ -52,6 +52,10 @@ class ProxqpBackend(Backend):
         qp.settings.eps_rel = 0.0
         qp.settings.verbose = False
         qp.settings.max_iter = self.max_iter
+        # ProxQP's infeasibility certificates fire falsely on rows whose entries differ by orders of
+        # magnitude (field-of-view rows of ~1e3 px/rad beside a slack's -1): ask for stronger evidence.
+        qp.settings.eps_primal_inf = 1e-9
+        qp.settings.eps_dual_inf = 1e-9
         qp.settings.initial_guess = px.InitialGuess.WARM_START
         C, u = (p.G, p.h) if p.m else (None, None)
         lo = np.full(p.m, -_PROXQP_INF) if p.m else None

@@ -1,0 +1,370 @@
+"""Tests of qpservo.limits: each limit's formula, the braking bound against the discrete dynamics, the
+priority of boxes, and every limit (alone and combined) solved by the QP against independent solvers."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from reference import bvls, quadprog_step
+
+from qpservo import Camera, Robot, pa10, pa10_camera
+from qpservo.errors import NonFiniteError, RangeError, ShapeError, TimingError
+from qpservo.limits import (
+    AccelerationLimit,
+    Constraint,
+    FieldOfView,
+    JointDamper,
+    Limit,
+    PositionLimit,
+    StepContext,
+    VelocityLimit,
+    bounds_from_limits,
+    braking_velocity,
+    make_context,
+)
+from qpservo.solvers import QP, regularization_weight
+from qpservo.task import image_task
+
+ROBOT = pa10()
+CAMERA = pa10_camera()
+N = ROBOT.n
+
+
+def pa10_context(seed: int, *, dt: float = 0.01, tau: float = 0.002, spread: float = 0.2) -> StepContext:
+    """A PA10 context near Home: 3 points 0.5 m ahead, a previous velocity, the image task."""
+    rng = np.random.default_rng(seed)
+    q = np.clip(ROBOT.home + rng.normal(scale=spread, size=N), ROBOT.q_min, ROBOT.q_max)
+    T = ROBOT.camera_pose(q)
+    points = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5], [0.0, 0.1, 0.5]]) + rng.normal(scale=0.05, size=3)
+    task = image_task(ROBOT, CAMERA, q, points @ T[:3, :3].T + T[:3, 3], depth=0.5)
+    v_prev = rng.uniform(-0.5, 0.5, size=N) * ROBOT.v_max
+    return make_context(
+        ROBOT, q, dt=dt, tau=tau, v_prev=v_prev, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z
+    )
+
+
+# ----------------------------------------------------------------------------- formulas
+
+
+def test_velocity_limit_is_the_velocity_box() -> None:
+    ctx = pa10_context(0)
+    c = VelocityLimit().compute(ctx)
+    np.testing.assert_allclose(c.ub, ROBOT.v_max * (ctx.dt - ctx.tau), rtol=1e-15)
+    np.testing.assert_allclose(c.lb, -c.ub)
+    half = VelocityLimit(scale=0.5).compute(ctx)
+    np.testing.assert_allclose(half.ub, 0.5 * c.ub)
+    for bad in (0.0, 1.5, -1.0):
+        with pytest.raises(RangeError, match="scale"):
+            VelocityLimit(scale=bad)
+
+
+def test_position_limit_is_the_position_box_and_never_pushes_further_out() -> None:
+    q = np.array(ROBOT.home)
+    q[1] = ROBOT.q_max[1] + 0.1  # outside: may come back or stay, never go further
+    q[3] = ROBOT.q_min[3] - 0.2
+    ctx = make_context(ROBOT, q, dt=0.01)
+    c = PositionLimit().compute(ctx)
+    expected_lb = np.minimum(ROBOT.q_min - q, 0.0)
+    expected_ub = np.maximum(ROBOT.q_max - q, 0.0)
+    np.testing.assert_array_equal(c.lb, expected_lb)
+    np.testing.assert_array_equal(c.ub, expected_ub)
+    assert c.ub[1] == 0.0 and c.lb[1] < 0.0
+    assert c.lb[3] == 0.0 and c.ub[3] > 0.0
+
+
+def test_acceleration_limit_is_a_box_around_the_previous_velocity() -> None:
+    ctx = pa10_context(1)
+    span = ctx.dt - ctx.tau
+    c = AccelerationLimit().compute(ctx)
+    np.testing.assert_allclose(c.lb, (ctx.v_prev - ROBOT.a_max * ctx.dt) * span, rtol=1e-12)
+    np.testing.assert_allclose(c.ub, (ctx.v_prev + ROBOT.a_max * ctx.dt) * span, rtol=1e-12)
+
+
+def test_limits_that_need_acceleration_limits_refuse_a_robot_without_them() -> None:
+    model = ROBOT.model
+    free = Robot(model, camera_frame="camera", home=ROBOT.home)  # limits from the URDF: no accelerations
+    assert not np.isfinite(free.a_max).any()
+    with pytest.raises(RangeError, match="acceleration"):
+        AccelerationLimit().check(free, CAMERA)
+    with pytest.raises(RangeError, match="acceleration"):
+        PositionLimit(braking=True).check(free, CAMERA)
+    PositionLimit().check(free, CAMERA)  # the plain box needs none
+
+
+# ----------------------------------------------------------------------------- braking (viability)
+
+
+def stopping_distance(v: float, accel: float, dt: float, span: float) -> float:
+    """Distance travelled from velocity v > 0 this period (span) and then braking at accel each later period (dt)."""
+    distance = v * span
+    A = accel * dt
+    while v > 0.0:
+        v = max(v - A, 0.0)
+        distance += v * dt
+    return distance
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    distance=st.floats(1e-4, 3.0),
+    accel=st.floats(0.5, 20.0),
+    dt=st.floats(0.001, 0.2),
+    ratio=st.floats(0.0, 0.9),
+)
+def test_braking_velocity_is_the_largest_velocity_that_can_still_stop(
+    distance: float, accel: float, dt: float, ratio: float
+) -> None:
+    span = dt * (1.0 - ratio)
+    v = braking_velocity(distance, accel, dt, span)
+    assert v > 0.0
+    # From v the joint stops within the distance (to rounding); 0.1 % faster, it cannot.
+    assert stopping_distance(v, accel, dt, span) <= distance * (1.0 + 1e-9) + 1e-15
+    assert stopping_distance(v * 1.001, accel, dt, span) > distance
+
+
+def test_braking_velocity_tends_to_the_continuous_bound() -> None:
+    # Small periods: v² = 2 a d (the continuous-time viability bound).
+    for d, a in ((0.1, 3.0), (1.0, 10.0)):
+        v = braking_velocity(d, a, 1e-4, 1e-4)
+        assert v == pytest.approx(math.sqrt(2 * a * d), rel=1e-2)
+    assert braking_velocity(0.0, 3.0, 0.01, 0.01) == 0.0
+    assert braking_velocity(-0.1, 3.0, 0.01, 0.01) == 0.0
+
+
+def test_braking_position_limit_is_inside_the_position_box() -> None:
+    for seed in range(20):
+        ctx = pa10_context(seed, spread=0.8)
+        plain = PositionLimit().compute(ctx)
+        braking = PositionLimit(braking=True).compute(ctx)
+        assert (braking.lb >= plain.lb - 1e-15).all() and (braking.ub <= plain.ub + 1e-15).all()
+        assert (braking.lb <= 0.0).all() and (braking.ub >= 0.0).all()
+
+
+def test_a_joint_driven_into_its_limit_stops_inside_it_with_braking_and_not_without() -> None:
+    """One joint commanded toward its upper limit at full speed, accelerations bounded: the braking
+    box stops it inside its limit; the plain position box lets it arrive too fast to stop."""
+    dt, vmax = 0.01, ROBOT.v_max[0]
+    limit = ROBOT.q_max[0]
+    for braking, must_stay in ((True, True), (False, False)):
+        q, v = limit - 0.3, 0.0
+        position = PositionLimit(braking=braking)
+        worst = -np.inf
+        for _ in range(400):
+            qv = np.array(ROBOT.home)
+            qv[0] = q
+            vp = np.zeros(N)
+            vp[0] = v
+            ctx = make_context(ROBOT, qv, dt=dt, v_prev=vp)
+            box = position.compute(ctx)
+            acc = AccelerationLimit().compute(ctx)
+            lo, hi = max(box.lb[0], acc.lb[0], -vmax * dt), min(box.ub[0], acc.ub[0], vmax * dt)
+            # Accelerations win a conflict (as bounds_from_limits does): physics first.
+            if lo > hi:
+                lo, hi = (acc.ub[0], acc.ub[0]) if acc.ub[0] < lo else (acc.lb[0], acc.lb[0])
+            step = hi  # always push toward the limit as hard as allowed
+            q, v = q + step, step / dt
+            worst = max(worst, q)
+        assert (worst <= limit + 1e-12) == must_stay, (braking, worst - limit)
+
+
+# ----------------------------------------------------------------------------- dampers
+
+
+def test_joint_damper_formula_and_arguments() -> None:
+    damper = JointDamper(influence=0.3, safety=0.05, gain=1.0)
+    q = np.array(ROBOT.home)
+    q[0] = ROBOT.q_min[0] + 0.2  # inside the influence distance of the lower limit
+    q[1] = ROBOT.q_max[1] - 0.1  # inside the influence distance of the upper limit
+    ctx = make_context(ROBOT, q, dt=0.01, tau=0.0)
+    c = damper.compute(ctx)
+    rate = min(1.0 / (0.3 - 0.05), 1.0 / 0.01)
+    assert c.lb[0] == pytest.approx(-rate * (0.2 - 0.05) * 0.01)
+    assert c.ub[1] == pytest.approx(rate * (0.1 - 0.05) * 0.01)
+    assert c.ub[0] == math.inf and c.lb[1] == -math.inf  # far sides are free
+    assert c.lb[2] == -math.inf and c.ub[2] == math.inf
+    with pytest.raises(RangeError, match="influence"):
+        JointDamper(influence=0.05, safety=0.05)
+    with pytest.raises(RangeError, match="safety"):
+        JointDamper(influence=0.3, safety=-0.1)
+    with pytest.raises(RangeError, match="gain"):
+        JointDamper(gain=0.0)
+    with pytest.raises(NonFiniteError, match="influence"):
+        JointDamper(influence=float("nan"))
+    with pytest.raises(ShapeError, match="influence"):
+        JointDamper(influence=[0.3, 0.3]).check(ROBOT, CAMERA)
+
+
+@pytest.mark.parametrize("gain", [0.5, 5.0, 100.0])
+def test_joint_damper_approaches_its_safety_distance_monotonically(gain: float) -> None:
+    """Pushed toward a limit as hard as the damper allows, the distance falls monotonically to ρ_s."""
+    damper = JointDamper(influence=0.3, safety=0.05, gain=gain)
+    q = np.array(ROBOT.home)
+    q[0] = ROBOT.q_min[0] + 0.29
+    distances = []
+    for _ in range(500):
+        c = damper.compute(make_context(ROBOT, q, dt=0.01))
+        q = q.copy()
+        q[0] += c.lb[0]
+        distances.append(q[0] - ROBOT.q_min[0])
+    d = np.array(distances)
+    assert (np.diff(d) <= 1e-15).all()
+    assert d.min() >= 0.05 - 1e-12
+
+
+# ----------------------------------------------------------------------------- field of view
+
+
+def test_field_of_view_rows_keep_the_predicted_pixels_inside_the_image() -> None:
+    ctx = pa10_context(3)
+    fov = FieldOfView(margin=10.0)
+    fov.check(ROBOT, CAMERA)
+    rows = fov.compute(ctx).rows
+    assert rows is not None and rows.soft and rows.G.shape == (12, N)
+    rng = np.random.default_rng(0)
+    assert ctx.Z is not None and ctx.pixels is not None
+    for _ in range(200):
+        dq = rng.normal(scale=0.02, size=N)
+        predicted = ctx.pixels + (ctx.Z @ dq).reshape(-1, 2)
+        inside = bool(CAMERA.in_image(predicted, margin=10.0).all())
+        assert inside == bool((rows.G @ dq <= rows.h + 1e-9).all())
+    # Without a measurement (a braking step) there are no rows.
+    braking = StepContext(ctx.q, ctx.v_prev, ctx.dt, ctx.tau, None, None, None, ROBOT, CAMERA, None)
+    assert fov.compute(braking).rows is None
+
+
+def test_field_of_view_arguments() -> None:
+    with pytest.raises(RangeError, match="margin"):
+        FieldOfView(margin=-1.0)
+    with pytest.raises(RangeError, match="margin"):
+        FieldOfView(margin=384.0).check(ROBOT, CAMERA)  # half of the 768 px height
+    with pytest.raises(RangeError, match="image size"):
+        FieldOfView().check(ROBOT, Camera.normalized())
+    with pytest.raises(RangeError, match="weight"):
+        FieldOfView(weight=0.0)
+
+
+# ----------------------------------------------------------------------------- priorities
+
+
+class Box(Limit):
+    """A fixed box, for the priority tests."""
+
+    trusted = False
+
+    def __init__(self, name: str, priority: int, lb: float, ub: float) -> None:
+        self.name, self.priority, self.lo, self.hi = name, priority, lb, ub
+
+    def compute(self, context: StepContext) -> Constraint:
+        return Constraint(np.full(N, self.lo), np.full(N, self.hi))
+
+
+def test_boxes_intersect_and_a_lower_priority_box_is_relaxed_toward_the_higher() -> None:
+    ctx = make_context(ROBOT, ROBOT.home, dt=0.01)
+    high, low_above, low_below = Box("high", 30, -1.0, 1.0), Box("above", 10, 2.0, 3.0), Box("below", 10, -3.0, -2.0)
+    bounds, _, relaxed = bounds_from_limits((high, Box("inside", 10, -0.5, 2.0)), ctx)
+    np.testing.assert_array_equal(bounds.lb, -0.5)
+    np.testing.assert_array_equal(bounds.ub, 1.0)
+    assert relaxed == []
+    bounds, _, relaxed = bounds_from_limits((high, low_above), ctx)
+    np.testing.assert_array_equal(bounds.lb, 1.0)  # the point of [-1, 1] nearest [2, 3]
+    np.testing.assert_array_equal(bounds.ub, 1.0)
+    assert relaxed and "above" in relaxed[0]
+    bounds, _, relaxed = bounds_from_limits((high, low_below), ctx)
+    np.testing.assert_array_equal(bounds.lb, -1.0)
+    np.testing.assert_array_equal(bounds.ub, -1.0)
+
+
+def test_a_user_limit_with_a_bad_box_is_named() -> None:
+    class Bad(Limit):
+        name = "mine"
+
+        def compute(self, context: StepContext) -> Constraint:
+            return Constraint(np.full(N, np.nan), np.zeros(N))
+
+    with pytest.raises(ShapeError, match="mine"):
+        bounds_from_limits((Bad(),), make_context(ROBOT, ROBOT.home, dt=0.01))
+
+
+def test_make_context_checks_its_arguments() -> None:
+    with pytest.raises(TimingError):
+        make_context(ROBOT, ROBOT.home, dt=0.01, tau=0.02)
+    with pytest.raises(ShapeError, match="v_prev"):
+        make_context(ROBOT, ROBOT.home, dt=0.01, v_prev=np.zeros(3))
+    with pytest.raises(ShapeError, match="Z"):
+        make_context(ROBOT, ROBOT.home, dt=0.01, pixels=np.zeros((3, 2)), Z=np.zeros((4, N)))
+
+
+# ----------------------------------------------------------------------------- solved against independent solvers
+
+#: The QP's ridge in these tests: large enough for quadprog's Cholesky of H (ρ = 1e-7 × the mean
+#: diagonal of ZᵀZ), which changes nothing in what is compared.
+REG = 1e-7
+
+BOX_LIMITS = {
+    "velocity": VelocityLimit(),
+    "position": PositionLimit(),
+    "braking": PositionLimit(braking=True),
+    "acceleration": AccelerationLimit(),
+    "damper": JointDamper(),
+}
+
+
+def combinations() -> list[tuple[str, ...]]:
+    names = list(BOX_LIMITS)
+    return [c for k in range(1, len(names) + 1) for c in itertools.combinations(names, k)]
+
+
+@pytest.mark.parametrize("names", combinations(), ids="+".join)
+def test_every_box_limit_alone_and_combined_gives_the_exact_optimum(names: tuple[str, ...]) -> None:
+    limits = sorted((BOX_LIMITS[n] for n in names), key=lambda lim: -lim.priority)
+    solver = QP("daqp", regularization=REG)
+    for seed in range(12):
+        ctx = pa10_context(seed, spread=0.9)
+        bounds, rows, _ = bounds_from_limits(limits, ctx)
+        assert not rows
+        assert ctx.Z is not None and ctx.target is None
+        dU = np.random.default_rng(seed).uniform(-60.0, 60.0, size=ctx.Z.shape[0])
+        step = solver.solve(ctx.Z, dU, bounds)
+        assert bounds.contains(step.dq, tol=0.0)
+        rho = regularization_weight(ctx.Z, REG)
+        lb, ub = bounds.lb, bounds.ub
+        fixed = lb >= ub  # a relaxed joint is pinned: BVLS needs lb < ub
+        A = np.vstack((ctx.Z, np.sqrt(rho) * np.eye(N)))
+        b = np.concatenate((dU, np.zeros(N)))
+        reference = lb.copy()
+        if (~fixed).any():
+            reference[~fixed] = bvls(A[:, ~fixed], b - A[:, fixed] @ lb[fixed], lb[~fixed], ub[~fixed])
+        np.testing.assert_allclose(step.dq, reference, atol=1e-6)
+
+
+@pytest.mark.parametrize("backend", ["daqp", "proxqp", "osqp"])
+@pytest.mark.parametrize("soft", [True, False], ids=["soft", "hard"])
+def test_field_of_view_rows_give_the_exact_optimum(backend: str, soft: bool) -> None:
+    """Rows that bind: targets near the border, a box loose enough that only the rows stop the step."""
+    solver = QP(backend, regularization=REG)
+    fov = FieldOfView(margin=10.0, soft=soft, weight=10.0)
+    binding = 0
+    for seed in range(10):
+        ctx = pa10_context(seed, dt=0.05, tau=0.0, spread=0.05)
+        assert ctx.Z is not None and ctx.pixels is not None
+        bounds, rows, _ = bounds_from_limits((PositionLimit(), VelocityLimit(), fov), ctx)
+        # Ask for a large image motion toward a corner: the rows bind.
+        dU = np.tile([700.0, 500.0], 3)
+        step = solver.solve(ctx.Z, dU, bounds, constraints=rows)
+        rho = regularization_weight(ctx.Z, REG)
+        c = rows[0]
+        if soft:
+            dq_ref, slack_ref = quadprog_step(ctx.Z, dU, rho, bounds.lb, bounds.ub, soft=[(c.G, c.h, c.weight)])
+            assert step.slack == pytest.approx(float(slack_ref[0]), abs=1e-6)
+        else:
+            dq_ref, _ = quadprog_step(ctx.Z, dU, rho, bounds.lb, bounds.ub, G=c.G, h=c.h)
+            assert (c.G @ step.dq <= c.h + 1e-7).all()
+        np.testing.assert_allclose(step.dq, dq_ref, atol=1e-6)
+        assert bounds.contains(step.dq, tol=0.0)
+        binding += step.active_rows > 0
+    assert binding >= 5

@@ -1,0 +1,102 @@
+"""Tests of qpservo.solvers.active_set on its own: exact solves on a working set, their KKT check,
+and the polish from perturbed answers, with and without rows, against BVLS and quadprog."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from reference import bvls, quadprog_step
+
+from qpservo.bounds import Bounds
+from qpservo.solvers.active_set import WorkingSet, polish, try_working_set, working_set_of
+from qpservo.solvers.problem import LinearInequality, assemble
+
+N = 7
+
+
+def problem(seed: int, rows: int = 6, width: float = 0.01, rho_rel: float = 1e-9):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(seed)
+    Z = rng.normal(size=(rows, N)) * 1e3
+    dU = rng.uniform(-80.0, 80.0, size=rows)
+    lb = -rng.uniform(0.2, 1.0, size=N) * width
+    ub = rng.uniform(0.2, 1.0, size=N) * width
+    rho = rho_rel * float(np.sum(Z * Z)) / N
+    return Z, dU, lb, ub, rho
+
+
+def reference(Z: np.ndarray, dU: np.ndarray, lb: np.ndarray, ub: np.ndarray, rho: float) -> np.ndarray:
+    return bvls(np.vstack((Z, np.sqrt(rho) * np.eye(N))), np.concatenate((dU, np.zeros(N))), lb, ub)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), rows=st.sampled_from([2, 6]))
+def test_the_true_active_set_verifies_and_wrong_ones_do_not(seed: int, rows: int) -> None:
+    Z, dU, lb, ub, rho = problem(seed, rows)
+    x = reference(Z, dU, lb, ub, rho)
+    p = assemble(Z, dU, Bounds(lb, ub), (), (), rho)
+    ws = working_set_of(p, x, tol=1e-10)
+    solution = try_working_set(p, ws)
+    assert solution is not None
+    np.testing.assert_allclose(solution.x, x, atol=1e-8)
+    assert solution.task_error == pytest.approx(0.5 * float(np.sum((Z @ x - dU) ** 2)), rel=1e-8, abs=1e-12)
+    # Free every joint that is on a bound: the unconstrained optimum is outside the box, so no.
+    if any(ws.state):
+        assert try_working_set(p, WorkingSet((0,) * N, ())) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.sampled_from([1e-4, 1e-3, 1e-2]))
+def test_polish_from_a_perturbed_answer_finds_the_optimum(seed: int, scale: float) -> None:
+    Z, dU, lb, ub, rho = problem(seed)
+    x = reference(Z, dU, lb, ub, rho)
+    start = x + np.random.default_rng(seed).normal(scale=scale, size=N)  # possibly outside the box
+    p = assemble(Z, dU, Bounds(lb, ub), (), (), rho)
+    solution = polish(p, start)
+    assert solution is not None
+    np.testing.assert_allclose(solution.x, x, atol=1e-7)
+    assert ((solution.x >= lb) & (solution.x <= ub)).all()
+
+
+def test_polish_never_divides_by_zero_on_a_joint_past_its_bound() -> None:
+    """Issue 13, defect 1: a freed joint ~1e-17 past its bound whose target equals its value."""
+    Z, dU, lb, ub, rho = problem(3)
+    x = reference(Z, dU, lb, ub, rho)
+    p = assemble(Z, dU, Bounds(lb, ub), (), (), rho)
+    for i in range(N):
+        start = x.copy()
+        start[i] = ub[i] + 1e-17
+        solution = polish(p, start)
+        assert solution is not None
+        np.testing.assert_allclose(solution.x, x, atol=1e-7)
+
+
+@pytest.mark.parametrize("soft", [False, True], ids=["hard", "soft"])
+def test_rows_in_the_working_set_give_the_exact_optimum(soft: bool) -> None:
+    """Rows that bind: G dq <= h with h below the unconstrained answer; against quadprog."""
+    checked = 0
+    for seed in range(30):
+        Z, dU, lb, ub, rho = problem(seed, rows=2, width=0.05, rho_rel=1e-7)
+        rng = np.random.default_rng(seed)
+        G = rng.normal(size=(3, N))
+        free = reference(Z, dU, lb, ub, rho)
+        h = G @ free - rng.uniform(0.001, 0.01, size=3)  # every row cuts the box optimum off
+        row = LinearInequality(G, h, soft, 50.0)
+        p = assemble(Z, dU, Bounds(lb, ub), (row,), (), rho)
+        if soft:
+            dq_ref, slack = quadprog_step(Z, dU, rho, lb, ub, soft=[(G, h, 50.0)])
+            x_ref = np.concatenate((dq_ref, slack))
+        else:
+            try:
+                dq_ref, _ = quadprog_step(Z, dU, rho, lb, ub, G=G, h=h)
+            except ValueError:
+                continue  # infeasible rows for this seed
+            x_ref = dq_ref
+        start = x_ref + rng.normal(scale=1e-4, size=x_ref.shape[0])
+        solution = polish(p, start)
+        assert solution is not None
+        np.testing.assert_allclose(solution.x, x_ref, atol=1e-7)
+        assert try_working_set(p, solution.working_set) is not None
+        checked += 1
+    assert checked >= 10

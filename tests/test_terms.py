@@ -1,0 +1,92 @@
+"""Tests of qpservo.terms: the posture term's formula, its optimum against BVLS, and that it acts in the
+task's null space."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from reference import bvls, stacked
+
+from qpservo import pa10, pa10_camera
+from qpservo.errors import JointLimitError, RangeError
+from qpservo.limits import PositionLimit, VelocityLimit, bounds_from_limits, make_context
+from qpservo.solvers import QP, regularization_weight
+from qpservo.solvers.problem import mean_diagonal
+from qpservo.task import image_task
+from qpservo.terms import Posture
+
+ROBOT = pa10()
+CAMERA = pa10_camera()
+N = ROBOT.n
+
+
+def context(seed: int, points: int = 3):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(seed)
+    q = np.clip(ROBOT.home + rng.normal(scale=0.2, size=N), ROBOT.q_min, ROBOT.q_max)
+    T = ROBOT.camera_pose(q)
+    pts = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5], [0.0, 0.1, 0.5]])[:points]
+    task = image_task(ROBOT, CAMERA, q, pts @ T[:3, :3].T + T[:3, 3], depth=0.5)
+    return make_context(ROBOT, q, dt=0.05, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z)
+
+
+def test_posture_formula() -> None:
+    ctx = context(0)
+    q_ref = np.array(ROBOT.home)
+    posture = Posture(1e-3, q_ref=q_ref, gain=0.25)
+    posture.check(ROBOT, CAMERA)
+    term = posture.compute(ctx)
+    assert ctx.Z is not None
+    w = 1e-3 * mean_diagonal(ctx.Z)
+    np.testing.assert_allclose(term.P, np.full(N, w))  # diagonal
+    np.testing.assert_allclose(term.r, -w * 0.25 * (q_ref - ctx.q))
+    # Default reference: the robot's home.
+    default = Posture(1e-3, gain=0.25)
+    default.check(ROBOT, CAMERA)
+    np.testing.assert_allclose(default.compute(ctx).r, term.r)
+
+
+def test_posture_arguments() -> None:
+    with pytest.raises(RangeError, match="weight"):
+        Posture(0.0)
+    with pytest.raises(RangeError, match="gain"):
+        Posture(1e-3, gain=1.5)
+    with pytest.raises(JointLimitError, match="q_ref"):
+        Posture(1e-3, q_ref=ROBOT.q_max + 1.0).check(ROBOT, CAMERA)
+
+
+@pytest.mark.parametrize("backend", ["daqp", "proxqp", "osqp"])
+@pytest.mark.parametrize("points", [1, 3])
+def test_posture_optimum_matches_bvls(backend: str, points: int) -> None:
+    solver = QP(backend, regularization=1e-9)
+    posture = Posture(1e-3, gain=0.5)
+    posture.check(ROBOT, CAMERA)
+    for seed in range(8):
+        ctx = context(seed, points)
+        assert ctx.Z is not None
+        bounds, _, _ = bounds_from_limits((PositionLimit(), VelocityLimit()), ctx)
+        dU = np.random.default_rng(seed).uniform(-40.0, 40.0, size=ctx.Z.shape[0])
+        term = posture.compute(ctx)
+        step = solver.solve(ctx.Z, dU, bounds, terms=[term])
+        rho = regularization_weight(ctx.Z, 1e-9)
+        A, b = stacked(ctx.Z, dU, rho, [(term.P, term.r)])
+        np.testing.assert_allclose(step.dq, bvls(A, b, bounds.lb, bounds.ub), atol=1e-6)
+
+
+def test_posture_moves_the_null_space_and_hardly_the_image() -> None:
+    """With one point (a 5-D null space) the posture pulls toward q_ref; the image step barely changes."""
+    ctx = context(4, points=1)
+    assert ctx.Z is not None
+    loose = bounds_from_limits((PositionLimit(),), ctx)[0]
+    dU = np.array([10.0, -5.0])
+    posture = Posture(1e-4, gain=1.0, q_ref=np.clip(ctx.q + 0.05, ROBOT.q_min, ROBOT.q_max))
+    posture.check(ROBOT, CAMERA)
+    plain = QP("daqp").solve(ctx.Z, dU, loose)
+    pulled = QP("daqp").solve(ctx.Z, dU, loose, terms=[posture.compute(ctx)])
+    assert posture.q_ref is not None
+    goal = posture.q_ref - ctx.q
+    # In the task's null space the posture decides: the step's null-space part is the goal's.
+    null = np.eye(N) - np.linalg.pinv(ctx.Z) @ ctx.Z
+    assert np.linalg.norm(null @ (pulled.dq - goal)) < 0.05 * np.linalg.norm(null @ goal)
+    assert np.linalg.norm(null @ plain.dq) < 1e-6  # the least-norm step has none
+    image_change = ctx.Z @ (pulled.dq - plain.dq)
+    assert np.abs(image_change).max() < 1e-2  # px
