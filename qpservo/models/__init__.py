@@ -1,44 +1,19 @@
-"""Built-in robot and camera models: the 2016 RoVi1 PA10 workcell."""
+"""Built-in robot and camera models.
+
+- the 2016 RoVi1 workcell: the Mitsubishi PA10 arm and its camera (`pa10`, `pa10_camera`);
+- a free-flying camera for the standard visual-servoing cases (`free_camera`).
+"""
 
 from __future__ import annotations
 
-from importlib.resources import as_file, files
+from ._free_camera import FREE_CAMERA_FRAME, free_camera, pose_configuration
+from ._pa10 import PA10_HOME, pa10, pa10_camera
 
-import numpy as np
-
-from ..camera import Camera
-from ..robot import Robot
-
-__all__ = ["PA10_HOME", "pa10", "pa10_camera"]
-
-PA10_HOME = (0.0, -0.65, 0.0, 1.8, 0.0, 0.42, 0.0)
-"""The workcell's ``Home`` configuration [rad], where every 2016 run starts."""
-
-#: Acceleration limits of the PA10 from ``pa10.xml`` [deg/s²] (URDF has no field for them).
-_PA10_ACC_DEG = (180.0, 200.0, 360.0, 300.0, 540.0, 360.0, 720.0)
-
-
-def pa10() -> Robot:
-    """The Mitsubishi PA10 7-DOF arm of the 2016 workcell, with its camera.
-
-    Loaded from the shipped ``pa10.urdf`` (written from RobWork's ``pa10.xml`` and
-    ``ScenePA10RoVi1.wc.xml`` in SI units) through `Robot.from_urdf`. The world frame is
-    the workcell's WORLD; the camera frame ``"camera"`` is the workcell's ``Camera`` frame
-    (optical: x right, y down, z forward); ``"camera_sim"`` is RobWork's CameraSim (turned 180°
-    about x). Limits: position, velocity and acceleration as in ``pa10.xml``; home is ``Home``.
-    """
-    resource = files("qpservo") / "data" / "pa10.urdf"
-    with as_file(resource) as path:
-        return Robot.from_urdf(
-            path,
-            camera_frame="camera",
-            tool_frame="tool",
-            home=PA10_HOME,
-            acceleration_limits=np.deg2rad(_PA10_ACC_DEG),
-            name="PA10",
-        )
-
-
-def pa10_camera() -> Camera:
-    """The workcell's simulated camera: 50° vertical field of view, 1024×768 px (f ≈ 823.5 px)."""
-    return Camera.from_fov(50.0, 1024, 768)
+__all__ = [
+    "FREE_CAMERA_FRAME",
+    "PA10_HOME",
+    "free_camera",
+    "pa10",
+    "pa10_camera",
+    "pose_configuration",
+]
