@@ -25,6 +25,7 @@ nav:
   - Home: index.md
   - Tutorial: tutorial.md
   - Theory: theory.md
+  - Constraints: constraints.md
   - API reference: api.md
   - Analysis: analysis.md
   - Vision: vision.md

@@ -137,7 +137,7 @@ def controllers() -> dict[str, Controller]:
             Controller(
                 f"qp-{b}-acc-fov",
                 _qp(b),
-                (*acceleration_limits(), FieldOfView(margin=FOV_MARGIN)),
+                (*acceleration_limits(), FieldOfView(margin=FOV_MARGIN, braking=True)),
                 family="acceleration",
                 help=f"qp-{b}-acc plus the field of view ({FOV_MARGIN:g} px margin, soft)",
             )

@@ -25,7 +25,15 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from benchmarks.common import BASELINE, controller_names, environment, make_controller, pa10_models
+from benchmarks.common import (
+    ACCELERATION_BASELINE,
+    BASELINE,
+    all_controller_names,
+    controller_names,
+    environment,
+    get_controller,
+    pa10_models,
+)
 from qpservo.sequences import SEQUENCE_NAMES
 from qpservo.trace import SUMMARY_KEYS
 
@@ -38,7 +46,11 @@ QUICK = {
     "sequences": ("fast", "medium"),
     "points": (1, 3),
     "dt": (1.0, 0.05, 0.01, 0.005),
-    "controllers": ("pinv-scale", "pinv-clip", "qp-daqp"),
+}
+#: The controllers of a --quick run, per --limits family.
+QUICK_CONTROLLERS = {
+    "velocity": ("pinv-scale", "pinv-clip", "qp-daqp"),
+    "acceleration": ("pinv-scale-acc", "qp-daqp-acc", "qp-daqp-acc-fov"),
 }
 
 #: Keys of a record: the run's parameters, then `Trace.summary()`'s.
@@ -64,15 +76,18 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     # Fallbacks are counted in the records; keep their log lines off the progress bar.
     logging.getLogger("qpservo").setLevel(logging.ERROR)
     robot, camera = pa10_models()
+    controller = get_controller(cell.controller)
     trace = simulate(
         robot,
         camera,
         cell.sequence,
         cell.points,
-        solver=make_controller(cell.controller),
+        solver=controller.solver(),
         dt=cell.dt,
         tau=cell.tau,
         depth=cell.depth,
+        limits=controller.limits,
+        terms=controller.terms,
     )
     record: dict[str, Any] = {
         "sequence": cell.sequence,
@@ -83,7 +98,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         "depth": cell.depth,
     }
     record.update(trace.summary())
-    record["solve_times_us"] = (trace.solve_time[~trace.lost] * 1e6).round(3).tolist()
+    record["solve_times_us"] = (trace.solve_time[trace.solved] * 1e6).round(3).tolist()
     return record
 
 
@@ -147,15 +162,24 @@ def _workers(text: str) -> int:
     return value
 
 
+def _controller_help() -> str:
+    lines = []
+    for name in all_controller_names():
+        c = get_controller(name)
+        lines.append(f"{name} ({c.family}): {c.help}")
+    return "; ".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line."""
-    known = controller_names()
+    known = all_controller_names()
     p = _Parser(
         prog="python -m benchmarks.compare",
         description="Run the 2016 baseline and qpservo's QP controllers on the same marker sequences across ΔT, "
         "and compare pixel errors, limit violations and solve times.",
-        epilog=f"Controllers on this machine: {', '.join(known)}. The baseline is {BASELINE} "
-        "(the 2016 report's pseudo-inverse step, scaled to the velocity limits).",
+        epilog=f"Controllers on this machine: {_controller_help()}. The baseline is {BASELINE} "
+        f"(the 2016 report's pseudo-inverse step, scaled to the velocity limits); with acceleration limits, "
+        f"{ACCELERATION_BASELINE}.",
     )
     p.add_argument(
         "--sequences",
@@ -178,9 +202,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--controllers",
-        type=_csv_list(str, [*known, "pinv-none"]),
-        default=tuple(known),
-        help=f"comma list of controllers (default: all: {','.join(known)}; also pinv-none, the unsaturated step)",
+        type=_csv_list(str, known),
+        default=None,
+        help="comma list of controllers (default: those of the --limits family; see the list below)",
+    )
+    p.add_argument(
+        "--limits",
+        choices=("velocity", "acceleration"),
+        default="velocity",
+        help="the default controller set: the 2016 velocity and position limits (default), or the workcell's "
+        "acceleration limits with braking before the position limits",
     )
     p.add_argument(
         "--tau",
@@ -212,9 +243,12 @@ def build_parser() -> argparse.ArgumentParser:
 def make_cells(args: argparse.Namespace) -> list[Cell]:
     """The sweep's cells in a fixed order."""
     if args.quick:
-        seqs, pts, dts, ctrls = QUICK["sequences"], QUICK["points"], QUICK["dt"], QUICK["controllers"]
+        seqs, pts, dts = QUICK["sequences"], QUICK["points"], QUICK["dt"]
+        default = QUICK_CONTROLLERS[args.limits]
     else:
-        seqs, pts, dts, ctrls = args.sequences, args.points, args.dt, args.controllers
+        seqs, pts, dts = args.sequences, args.points, args.dt
+        default = tuple(controller_names(args.limits))
+    ctrls = args.controllers if args.controllers is not None else default
     return [Cell(s, int(n), float(d), c, args.tau, args.depth) for s in seqs for n in pts for d in dts for c in ctrls]
 
 
@@ -265,7 +299,9 @@ def public_records(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def markdown_summary(records: list[dict[str, Any]], *, dts: Sequence[float] = SUMMARY_DT) -> str:
-    """The table a user reads first: per sequence and point set, per controller."""
+    """The tables a user reads first: per sequence and point set, the error of each controller at the
+    summary ΔT, then its limit violations and solve times over the whole ΔT grid (two tables of at
+    most 7 columns, so nothing needs a horizontal scroll)."""
     lines: list[str] = []
     seqs = list(dict.fromkeys(r["sequence"] for r in records))
     ctrls = list(dict.fromkeys(r["controller"] for r in records))
@@ -277,14 +313,14 @@ def markdown_summary(records: list[dict[str, Any]], *, dts: Sequence[float] = SU
             lines.append(f"### {seq}, {npts} point{'s' if npts > 1 else ''}")
             lines.append("")
             lines.append(
-                "Max pixel error after step 0 [px] at ΔT; violations and lost steps summed over all "
-                f"{len(have)} ΔT; solve time median over all steps of all ΔT."
+                "Max pixel error after step 0 [px] at each ΔT, and lost steps summed over all "
+                f"{len(have)} ΔT (a run that loses the marker shows its error over the steps it saw)."
             )
             lines.append("")
-            head = ["controller", *[f"{d * 1000:g} ms" for d in cols]]
-            head += ["velocity viol.", "position viol.", "lost steps", "fallbacks", "solve median [µs]"]
+            head = ["controller", *[f"{d * 1000:g} ms" for d in cols], "lost steps"]
             lines.append("| " + " | ".join(head) + " |")
-            lines.append("|" + "---|" + "---:|" * (len(head) - 1))
+            lines.append("|---|" + "---:|" * (len(head) - 1))
+            table2 = []
             for c in ctrls:
                 mine = [r for r in rows if r["controller"] == c]
                 if not mine:
@@ -293,17 +329,34 @@ def markdown_summary(records: list[dict[str, Any]], *, dts: Sequence[float] = SU
                 for d in cols:
                     hit = [r for r in mine if abs(r["dt"] - d) < 1e-12]
                     cells.append(f"{hit[0]['max_error_after_start_px']:.2f}" if hit else "")
+                cells.append(str(sum(r["lost_steps"] for r in mine)))
+                lines.append("| " + " | ".join([c, *cells]) + " |")
                 times = np.concatenate([np.asarray(r.get("solve_times_us", []), dtype=float) for r in mine])
                 medians = [r["solve_time_median_us"] for r in mine]
                 med = float(np.median(times)) if times.size else float(np.median(medians))
-                cells += [
-                    str(sum(r["velocity_violations"] for r in mine)),
-                    str(sum(r["position_violations"] for r in mine)),
-                    str(sum(r["lost_steps"] for r in mine)),
-                    str(sum(r["fallbacks"] for r in mine)),
-                    f"{med:.1f}",
-                ]
-                lines.append("| " + " | ".join([c, *cells]) + " |")
+                ratio = max(float(r.get("max_acceleration_ratio", 0.0)) for r in mine)
+                table2.append(
+                    [
+                        c,
+                        str(sum(r["velocity_violations"] for r in mine)),
+                        str(sum(r["position_violations"] for r in mine)),
+                        str(sum(int(r.get("acceleration_violations", 0)) for r in mine)),
+                        f"{ratio:.2f}",
+                        str(sum(r["fallbacks"] for r in mine)),
+                        f"{med:.1f}",
+                    ]
+                )
+            lines.append("")
+            lines.append(
+                f"Steps breaking a limit, summed over all {len(have)} ΔT; the largest |Δv| / (a_max ΔT); "
+                "the solve's median time over every step of every ΔT."
+            )
+            lines.append("")
+            head2 = ["controller", "velocity viol.", "position viol.", "accel. viol.", "max Δv/(a ΔT)"]
+            head2 += ["fallbacks", "solve median [µs]"]
+            lines.append("| " + " | ".join(head2) + " |")
+            lines.append("|---|" + "---:|" * (len(head2) - 1))
+            lines += ["| " + " | ".join(row) + " |" for row in table2]
             lines.append("")
     return "\n".join(lines)
 

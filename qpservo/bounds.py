@@ -18,9 +18,11 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array
 from .errors import BoundsError, TimingError
 
-__all__ = ["Bounds", "intersect", "joint_step_bounds", "motion_time"]
+__all__ = ["RELAX_TOL", "Bounds", "intersect", "joint_step_bounds", "motion_time"]
 
 _FIELDS = ("lb", "ub", "velocity_lb", "velocity_ub", "acceleration_lb", "acceleration_ub", "previous")
+RELAX_TOL = 1e-12
+"""Gap [rad] between two boxes below which resolving their conflict is not reported as a relaxation."""
 _new = object.__new__
 _set = object.__setattr__
 
@@ -223,7 +225,7 @@ def intersect(
     lb, ub
         ``(n,)`` the intersection.
     conflict
-        ``(n,)`` bool, the joints where ``[lo, hi]`` was relaxed, or None if there were none.
+        ``(n,)`` bool, the joints where ``[lo, hi]`` was relaxed by more than `RELAX_TOL`, or None.
     """
     new_lb = np.maximum(lb, lo)
     new_ub = np.minimum(ub, hi)
@@ -231,9 +233,13 @@ def intersect(
     if True not in conflict.tolist():  # cheaper than conflict.any() for a handful of joints
         return new_lb, new_ub, None
     above = conflict & (lo > ub)
+    gap = np.where(above, lo - ub, lb - hi)
     new_lb = np.where(above, ub, new_lb)
     new_ub = np.where(conflict & ~above, lb, new_ub)
-    return new_lb, new_ub, conflict
+    # Boxes that miss each other by rounding only (a viable braking box meets the acceleration box
+    # exactly at its edge) are resolved the same way but not reported.
+    reported = conflict & (gap > RELAX_TOL)
+    return new_lb, new_ub, (reported if True in reported.tolist() else None)
 
 
 def motion_time(dt: float, tau: float = 0.0) -> float:

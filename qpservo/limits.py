@@ -391,13 +391,39 @@ class PositionLimit(Limit):
         span = dt - context.tau
         lo = lb.tolist()
         hi = ub.tolist()
-        acc = robot.a_max.tolist()
-        for i, a in enumerate(acc):
-            if hi[i] != math.inf:
-                hi[i] = min(hi[i], braking_velocity(hi[i], a, dt, span) * span)
-            if lo[i] != -math.inf:
-                lo[i] = max(lo[i], -braking_velocity(-lo[i], a, dt, span) * span)
-        return Constraint(np.array(lo), np.array(hi))
+        # braking_velocity inlined for both sides of every joint (a loop on floats: numpy's per-call
+        # overhead would cost more for 2n values).
+        sqrt, floor = math.sqrt, math.floor
+        limits = robot.limits
+        for i, (a, vmax, vp) in enumerate(
+            zip(limits.a_max.tolist(), limits.v_max.tolist(), context.v_prev.tolist(), strict=True)
+        ):
+            A = a * dt
+            half = 0.5 * dt * A
+            beta = A * span - half
+            # The fastest the joint can go this period (under the velocity or the acceleration limit),
+            # and a bound on its stopping distance from there (the discrete sum is below the integral):
+            # farther from the limit than that, the braking bound cannot bind.
+            v_cap = max(vmax, abs(vp) + A)
+            reach = v_cap * span + v_cap * v_cap / (2.0 * a)
+            for side in (1, -1):
+                d = hi[i] if side > 0 else -lo[i]
+                if d >= reach:
+                    continue
+                if d <= 0.0:
+                    v = 0.0
+                else:
+                    m = max(floor((sqrt(beta * beta + 4.0 * half * d) - beta) / (2.0 * half)), 0)
+                    while m > 0 and m * A * span + half * m * (m - 1) > d:
+                        m -= 1
+                    while (m + 1) * A * span + half * (m + 1) * m <= d:
+                        m += 1
+                    v = min((d + half * m * (m + 1)) / (span + m * dt), (m + 1) * A)
+                if side > 0:
+                    hi[i] = min(d, v * span)
+                else:
+                    lo[i] = max(-d, -v * span)
+        return _constraint((np.array(lo), np.array(hi), None))
 
     def __repr__(self) -> str:
         return f"PositionLimit(braking={self.braking!r})"
@@ -520,6 +546,13 @@ class FieldOfView(Limit):
     penalised by ``weight``) keeps the problem feasible when the points cannot all be kept in, and
     the step reports it (`Step.slack`, px).
 
+    With ``braking=True`` (for robots with acceleration limits) the rows also leave room to stop: if
+    every joint then brakes along its current direction, all reaching zero together, the joints move
+    on a straight line, and the points by ``Z v T / 2`` with ``v = dq / (dt − tau)`` and the stopping
+    time ``T``. The acceleration box bounds the velocity after this step, so
+    ``T <= T_max = max_i (|v_prev,i| + a_max,i dt) / a_max,i`` is known before the solve and the rows
+    stay linear: ``(1 + T_max / (2 (dt − tau))) Z dq <= hi − s`` (and the same toward ``lo``).
+
     Parameters
     ----------
     margin
@@ -528,6 +561,8 @@ class FieldOfView(Limit):
         Allow a penalised slack (True) or make the rows hard.
     weight
         Weight of the squared slack relative to the squared pixel error, > 0.
+    braking
+        Leave room to stop before the border (needs finite acceleration limits).
     """
 
     name = "field of view"
@@ -535,12 +570,15 @@ class FieldOfView(Limit):
     needs_image = True
     trusted = True
 
-    def __init__(self, *, margin: float = 10.0, soft: bool = True, weight: float = DEFAULT_SOFT_WEIGHT) -> None:
+    def __init__(
+        self, *, margin: float = 10.0, soft: bool = True, weight: float = DEFAULT_SOFT_WEIGHT, braking: bool = False
+    ) -> None:
         m = as_finite_float(margin, "margin", units="px")
         if m < 0.0:
             raise RangeError(f"margin: expected a distance from the image border >= 0 px, got {m}")
         self.margin = m
         self.soft = bool(soft)
+        self.braking = bool(braking)
         self.weight = positive_float(weight, "weight", what="a slack weight")
         self._box: tuple[FloatArray, FloatArray] | None = None
         self._shape: tuple[int, int, int] = (0, 0, 0)
@@ -556,6 +594,8 @@ class FieldOfView(Limit):
                 f"margin: expected a margin less than half the image's smaller side ({0.5 * min(width, height)} px), "
                 f"got {self.margin}"
             )
+        if self.braking and not np.isfinite(robot.a_max).all():
+            raise RangeError("limits: FieldOfView(braking=True) needs finite acceleration limits (robot.a_max)")
 
     def _limits(self, camera: Any, n_points: int) -> tuple[FloatArray, FloatArray]:
         key = (int(camera.width), int(camera.height), n_points)
@@ -575,12 +615,20 @@ class FieldOfView(Limit):
         s = pixels.ravel()
         if context.feedforward is not None:
             s = s + context.feedforward.ravel()
-        G = np.concatenate((Z, -Z))
+        if self.braking:
+            a = context.robot.a_max
+            stop = float(np.max((np.abs(context.v_prev) + a * context.dt) / a))
+            Zb = Z * (1.0 + stop / (2.0 * (context.dt - context.tau)))
+            G = np.concatenate((Zb, -Zb))
+        else:
+            G = np.concatenate((Z, -Z))
         h = np.concatenate((hi - s, s - lo))
         return Constraint(rows=LinearInequality(G, h, self.soft, self.weight, self.name))
 
     def __repr__(self) -> str:
-        return f"FieldOfView(margin={self.margin!r}, soft={self.soft!r}, weight={self.weight!r})"
+        return (
+            f"FieldOfView(margin={self.margin!r}, soft={self.soft!r}, weight={self.weight!r}, braking={self.braking!r})"
+        )
 
 
 def _check_box(limit: Limit, c: Constraint, n: int) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 from matplotlib.ticker import LogFormatter
 
 from .errors import RangeError, ShapeError
@@ -40,6 +41,8 @@ __all__ = [
     "figure_to_csv",
     "plot_error",
     "plot_error_vs_dt",
+    "plot_image_paths",
+    "plot_joint_motion",
     "plot_joints",
     "plot_limits",
     "plot_prediction",
@@ -164,6 +167,149 @@ def _mark_lost(ax: Axes, trace: Trace) -> None:
 
 
 # ----------------------------------------------------------------------------- run figures
+
+
+def plot_image_paths(
+    trace_or_traces: Trace | Sequence[Trace],
+    *,
+    width: float | None = None,
+    height: float | None = None,
+    labels: Sequence[str] | None = None,
+    title: str | None = None,
+    path: _PathLike | None = None,
+) -> Figure:
+    """The tracked points' paths in the image plane: the standard IBVS figure.
+
+    Each point's measured pixels over the run as a line (a gap where it was lost, the last pixel
+    seen marked with an ×), its target as a cross, and the image border as a rectangle.
+
+    Parameters
+    ----------
+    trace_or_traces
+        One run, or several to overlay (same points).
+    width, height
+        The image size [px], to draw its border; None draws none (a normalised camera).
+    labels
+        One label per run (default: each run's solver).
+    title
+        Figure title.
+    path
+        Save here too (``.png`` or ``.svg``).
+
+    Returns
+    -------
+    Figure
+        u to the right and v down, as in the image [px].
+    """
+    traces = [trace_or_traces] if not isinstance(trace_or_traces, Sequence) else list(trace_or_traces)
+    if not traces:
+        raise ShapeError("trace_or_traces: expected at least one trace")
+    names = [str(t.params.get("solver", f"run {i}")) for i, t in enumerate(traces)] if labels is None else list(labels)
+    if len(names) != len(traces):
+        raise ShapeError(f"labels: expected {len(traces)} labels, one per trace, got {len(names)}")
+    fig, (ax,) = _new_figure(1, size=(7.0, 5.5))
+    unit = "px" if width is not None else "normalised"
+    if width is not None and height is not None:
+        ax.add_patch(
+            Rectangle((-0.5, -0.5), width, height, fill=False, edgecolor="0.3", linewidth=1.2, label="image border")
+        )
+    colours = [f"C{i}" for i in range(10)]
+    for i, (trace, name) in enumerate(zip(traces, names, strict=True)):
+        colour = colours[i % len(colours)]
+        for j in range(trace.pixels.shape[1]):
+            uv = trace.pixels[:, j, :]
+            ax.plot(uv[:, 0], uv[:, 1], color=colour, linewidth=1.0, label=name if j == 0 else "_path")
+            seen = np.flatnonzero(np.isfinite(uv[:, 0]))
+            if seen.size and seen[-1] < uv.shape[0] - 1:
+                ax.plot(*uv[seen[-1]], marker="x", color=colour, markersize=8, label="_lost")
+    target = traces[0].target
+    ax.plot(target[:, 0], target[:, 1], linestyle="none", marker="+", markersize=14, color="k", label="target")
+    ax.set_xlabel(f"u [{unit}]")
+    ax.set_ylabel(f"v [{unit}]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.invert_yaxis()
+    if any(t.lost.any() for t in traces):
+        ax.plot([], [], marker="x", linestyle="none", color="0.3", label="last pixel before a loss")
+    ax.legend(loc="best", fontsize="small")
+    _title(fig, title, f"Image-plane paths: {_run_label(traces[0])}")
+    return _save(fig, path)
+
+
+def plot_joint_motion(
+    trace_or_traces: Trace | Sequence[Trace],
+    joint: int,
+    *,
+    labels: Sequence[str] | None = None,
+    title: str | None = None,
+    path: _PathLike | None = None,
+) -> Figure:
+    """One joint's position, velocity and acceleration over time, against their limits.
+
+    The acceleration is the trace's ``(v_k − v_{k−1}) / dt`` (v = 0 before the first step).
+
+    Parameters
+    ----------
+    trace_or_traces
+        One run, or several to overlay (same robot).
+    joint
+        Index of the joint (0-based).
+    labels
+        One label per run (default: each run's solver).
+    title
+        Figure title.
+    path
+        Save here too.
+
+    Returns
+    -------
+    Figure
+        Three panels: q [rad], v [rad/s], a [rad/s²], the limits dashed; steps without a
+        measurement shaded.
+    """
+    traces = [trace_or_traces] if not isinstance(trace_or_traces, Sequence) else list(trace_or_traces)
+    if not traces:
+        raise ShapeError("trace_or_traces: expected at least one trace")
+    n = traces[0].dq.shape[1]
+    if not 0 <= int(joint) < n:
+        raise RangeError(f"joint: expected an index in [0, {n}), got {joint}")
+    names = [str(t.params.get("solver", f"run {i}")) for i, t in enumerate(traces)] if labels is None else list(labels)
+    if len(names) != len(traces):
+        raise ShapeError(f"labels: expected {len(traces)} labels, one per trace, got {len(names)}")
+    fig, axes = _new_figure(3, size=(8.0, 7.0))
+    first = traces[0]
+    limits = (
+        (first.q_min[joint], first.q_max[joint], f"q{joint + 1} [rad]"),
+        (-first.v_max[joint], first.v_max[joint], f"v{joint + 1} [rad/s]"),
+        (
+            -(first.a_max[joint] if first.a_max is not None else np.inf),
+            first.a_max[joint] if first.a_max is not None else np.inf,
+            f"a{joint + 1} [rad/s²]",
+        ),
+    )
+    spans = [[np.inf, -np.inf] for _ in axes]
+    for i, (trace, name) in enumerate(zip(traces, names, strict=True)):
+        series = (trace.q[:, joint], trace.joint_velocity[:, joint], trace.acceleration[:, joint])
+        for ax, y, span in zip(axes, series, spans, strict=True):
+            ax.plot(trace.t, y, color=f"C{i}", linewidth=1.0, label=name)
+            span[0], span[1] = min(span[0], float(np.nanmin(y))), max(span[1], float(np.nanmax(y)))
+    for ax, (lo, hi, label), (dmin, dmax) in zip(axes, limits, spans, strict=True):
+        # Show the data, and each limit that lies near it (a far limit would squash the data).
+        reach = 0.5 * max(dmax - dmin, 1e-9)
+        shown = [v for v in (lo, hi) if np.isfinite(v) and dmin - reach <= v <= dmax + reach]
+        for value in shown:
+            ax.axhline(
+                value, color="0.3", linestyle="--", linewidth=0.9, label="limit" if value == shown[-1] else "_limit"
+            )
+        top, bottom = max([dmax, *shown]), min([dmin, *shown])
+        pad = 0.05 * max(top - bottom, 1e-9)
+        ax.set_ylim(bottom - pad, top + pad)
+        ax.set_ylabel(label)
+        _mark_lost(ax, first)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize="small")
+    _title(fig, title, f"Joint {joint + 1} against its limits: {_run_label(first)}")
+    return _save(fig, path)
 
 
 def plot_joints(trace: Trace, *, title: str | None = None, path: _PathLike | None = None) -> Figure:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.compare import QUICK, main
+from benchmarks.compare import QUICK, QUICK_CONTROLLERS, main
 
 KEYS = {
     "sequence": str,
@@ -38,7 +38,7 @@ def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict[str, obje
 
 def test_json_records(quick: tuple[list[dict[str, object]], Path]) -> None:
     records, out = quick
-    n = len(QUICK["sequences"]) * len(QUICK["points"]) * len(QUICK["dt"]) * len(QUICK["controllers"])
+    n = len(QUICK["sequences"]) * len(QUICK["points"]) * len(QUICK["dt"]) * len(QUICK_CONTROLLERS["velocity"])
     assert len(records) == n
     for r in records:
         for key, kind in KEYS.items():

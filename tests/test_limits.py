@@ -368,3 +368,24 @@ def test_field_of_view_rows_give_the_exact_optimum(backend: str, soft: bool) -> 
         assert bounds.contains(step.dq, tol=0.0)
         binding += step.active_rows > 0
     assert binding >= 5
+
+
+def test_the_braking_box_uses_the_braking_velocity_on_both_sides() -> None:
+    """Together with the velocity and acceleration boxes (where the joint can reach), the braking box is
+    the braking velocity on both sides of every joint: the bound is skipped only where it cannot bind."""
+    limits = (AccelerationLimit(), PositionLimit(braking=True), VelocityLimit())
+    plain_limits = (AccelerationLimit(), PositionLimit(), VelocityLimit())
+    for seed in range(30):
+        ctx = pa10_context(seed, spread=1.2)
+        bounds = bounds_from_limits(limits, ctx)[0]
+        plain = bounds_from_limits(plain_limits, ctx)[0]
+        position = PositionLimit().compute(ctx)
+        span = ctx.dt - ctx.tau
+        for i in range(N):
+            up = braking_velocity(position.ub[i], ROBOT.a_max[i], ctx.dt, span) * span
+            down = braking_velocity(-position.lb[i], ROBOT.a_max[i], ctx.dt, span) * span
+            expected_ub = min(plain.ub[i], up) if min(plain.ub[i], up) >= plain.lb[i] else None
+            expected_lb = max(plain.lb[i], -down) if max(plain.lb[i], -down) <= plain.ub[i] else None
+            if expected_ub is not None and expected_lb is not None:
+                assert bounds.ub[i] == pytest.approx(expected_ub, rel=1e-12, abs=1e-16)
+                assert bounds.lb[i] == pytest.approx(expected_lb, rel=1e-12, abs=1e-16)

@@ -668,3 +668,26 @@ def test_unbounded_qp_step_is_the_least_norm_step_up_to_the_stated_shrink(robot:
         assert rel <= rho / sigma_min**2 + rounding + 1e-9, (k, rel, sigma_min)
         if k == 0:
             assert rel <= 1e-6
+
+
+def test_soft_rows_are_solved_exactly_even_when_the_backend_calls_them_infeasible() -> None:
+    """Soft rows are always feasible: a backend's 'infeasible' (daqp has said it) is rescued by the
+    exact active-set method from a feasible point, and the step says what happened."""
+    from reference import quadprog_step
+
+    rng = np.random.default_rng(12)
+    Z = rng.normal(size=(6, N_JOINTS)) * 1e3
+    dU = rng.uniform(-80.0, 80.0, size=6)
+    lb, ub = np.full(N_JOINTS, -0.01), np.full(N_JOINTS, 0.01)
+    G = rng.normal(size=(4, N_JOINTS)) * 1e3
+    h = rng.uniform(-5.0, 5.0, size=4)
+    row = LinearInequality(G, h, soft=True, weight=10.0)
+    solver = QP("daqp", regularization=1e-7)
+    solver.backend = FakeBackend(None, ok=False, status="infeasible")
+    step = solver.solve(Z, dU, Bounds(lb, ub), constraints=[row])
+    assert step.status is StepStatus.POLISHED
+    assert "infeasible" in step.message and "feasible point" in step.message
+    rho = regularization_weight(Z, 1e-7)
+    dq_ref, slack = quadprog_step(Z, dU, rho, lb, ub, soft=[(G, h, 10.0)])
+    np.testing.assert_allclose(step.dq, dq_ref, atol=1e-7)
+    assert step.slack == pytest.approx(float(slack[0]), abs=1e-6)

@@ -372,7 +372,7 @@ def try_working_set(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
     """
     if p.G is None and p.c is None and isinstance(p.w, float):
         return _try_box_ridge(p, ws.state)
-    if p.box is not None and not ws.rows and not any(ws.state[p.n :]):
+    if p.box is not None and not ws.rows and all(s <= 0 for s in ws.state[p.n :]):
         # No row in the working set: the box optimum, if it meets every row (soft rows with zero
         # slack), is the optimum (the rows' multipliers and the slacks are zero).
         inner = _try_box_ridge(p.box, ws.state[: p.n])
@@ -384,7 +384,8 @@ def try_working_set(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
             gap = p.G.dot(x)
             gap -= p.h
             if gap.max() <= 0.0:
-                return Solution(x, ws, inner.task_error)
+                state = inner.working_set.state + (-1,) * (p.lb.shape[0] - p.n)
+                return Solution(x, WorkingSet(state, ()), inner.task_error)
     return _try_general(p, ws)
 
 

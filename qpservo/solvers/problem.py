@@ -459,9 +459,9 @@ def backend_problem(p: LeastSquaresQP, extra: float, scale: float) -> QPProblem:
     f *= -inv
     if p.G is None:
         G, h = _no_rows(nx)
-    else:
-        G, h = p.G, p.h  # type: ignore[assignment]
-    return QPProblem(H, f, p.lb, p.ub, G, h, rho, scale, p.n)
+        return QPProblem(H, f, p.lb, p.ub, G, h, rho, scale, p.n)
+    assert p.h is not None
+    return QPProblem(H, f, p.lb, p.ub, p.G, p.h, rho, scale, p.n)
 
 
 def build_qp(

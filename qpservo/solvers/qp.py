@@ -71,6 +71,24 @@ log = logging.getLogger(__name__)
 
 PROJECTION_TOL = 1e-9
 """Overshoot of a bound [rad] above which a backend answer counts as outside the box."""
+BOX_REGULARIZATION = 1e-9
+"""The backend's relative ridge by default for a box alone."""
+ROW_REGULARIZATION = 1e-6
+"""The backend's relative ridge by default with rows: dual methods (daqp) work on ``G H⁻¹ Gᵀ``, which
+field-of-view rows of ~1e4 px/rad make numerically singular with a smaller ridge."""
+
+
+def _feasible_point(p: LeastSquaresQP) -> FloatArray:
+    """A feasible point of a problem whose rows are all soft: the box point nearest zero for the
+    joints, and each slack at the largest violation of its rows."""
+    x = np.minimum(np.maximum(np.zeros(p.lb.shape[0]), p.lb), p.ub)
+    if p.G is not None and p.h is not None and x.shape[0] > p.n:
+        G, h = p.G, p.h
+        gap = G[:, : p.n].dot(x[: p.n]) - h
+        for j in range(p.n, x.shape[0]):
+            rows = G[:, j] != 0.0
+            x[j] = max(float(gap[rows].max()) + 1e-9, 0.0) if rows.any() else 0.0
+    return x
 
 
 class QP(CheckedSolver):
@@ -88,7 +106,8 @@ class QP(CheckedSolver):
     solver_regularization
         The same weight in the (scaled) problem handed to the backend, ``>= regularization``: large
         enough for the backend's numerics; the exact step then makes the answer that of
-        ``regularization``. Default: 1e-9 or ``regularization``, whichever is larger.
+        ``regularization``. Default: 1e-9 for a box alone and 1e-6 with rows (or ``regularization``,
+        whichever is larger).
     tolerance
         Backend tolerance (feasibility/optimality, in the solver's own sense), > 0.
     warm_active_set
@@ -116,11 +135,15 @@ class QP(CheckedSolver):
         strict: bool = False,
     ) -> None:
         reg = positive_float(regularization, "regularization", what="a relative weight")
+        self._row_regularization = max(ROW_REGULARIZATION, reg)
         if solver_regularization is None:
-            solver_regularization = max(1e-9, reg)
-        sreg = as_finite_float(solver_regularization, "solver_regularization")
-        if sreg < reg:
-            raise RangeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
+            sreg = max(BOX_REGULARIZATION, reg)
+        else:
+            sreg = as_finite_float(solver_regularization, "solver_regularization")
+            if sreg < reg:
+                raise RangeError(f"solver_regularization: expected a weight >= regularization = {reg}, got {sreg}")
+            self._row_regularization = sreg
+        self._default_solver_regularization = solver_regularization is None
         tol = positive_float(tolerance, "tolerance", what="a tolerance")
         if isinstance(backend, str):
             self.backend: QPBackend = make_backend(backend, tolerance=tol)
@@ -174,7 +197,8 @@ class QP(CheckedSolver):
             check_terms(terms, n),
             self.regularization * scale,
         )
-        return backend_problem(lsq, (self.solver_regularization - self.regularization) * scale, scale)
+        sreg = self._row_regularization if lsq.G is not None else self.solver_regularization
+        return backend_problem(lsq, (sreg - self.regularization) * scale, scale)
 
     def solve_trusted(
         self,
@@ -208,17 +232,26 @@ class QP(CheckedSolver):
         t0: float,
     ) -> Step:
         flat = Z.ravel()
-        z_scale = float(flat @ flat) / Z.shape[1]
+        n = Z.shape[1]
+        z_scale = float(flat.dot(flat)) / n
         scale = z_scale if z_scale > 1.0 else 1.0
-        p = assemble(Z, dU, bounds, constraints, terms, self.regularization * scale, z_scale=z_scale)
+        rho = self.regularization * scale
         ws = self._ws
+        if constraints and not terms and self.warm_active_set and ws is not None and not ws.rows:
+            # The last period held no row: try the box alone, and check the rows on its answer
+            # (rows it meets are inactive, soft ones with zero slack) before building the full problem.
+            inner = try_working_set(assemble(Z, dU, bounds, (), (), rho, z_scale=z_scale), WorkingSet(ws.state[:n], ()))
+            if inner is not None and all(float((c.G.dot(inner.x) - c.h).max()) <= 0.0 for c in constraints):
+                return self._box_done(Z, dU, bounds, inner, constraints, t0)
+        p = assemble(Z, dU, bounds, constraints, terms, rho, z_scale=z_scale)
         if self.warm_active_set:
             if ws is None or len(ws.state) != p.lb.shape[0] or len(ws.rows) > (0 if p.h is None else p.h.shape[0]):
                 ws = WorkingSet((0,) * p.lb.shape[0], ())
             solution = try_working_set(p, ws)
             if solution is not None:
                 return self._done(Z, dU, bounds, p, solution, StepStatus.OPTIMAL, t0, 0, "")
-        problem = backend_problem(p, (self.solver_regularization - self.regularization) * scale, scale)
+        sreg = self._row_regularization if p.G is not None else self.solver_regularization
+        problem = backend_problem(p, (sreg - self.regularization) * scale, scale)
         budget = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
         warm = self._last if self._last is not None and self._last.shape == (p.lb.shape[0],) else None
         name = getattr(self.backend, "name", type(self.backend).__name__)
@@ -235,6 +268,15 @@ class QP(CheckedSolver):
             self.backend.reset()
             return self._safe(Z, dU, bounds, problem, StepStatus.DEADLINE, why, t0, iterations)
         x = as_answer(raw, p.lb.shape[0])
+        if (x is None or not ok) and self.polish and constraints and all(c.soft for c in constraints):
+            # Soft rows are always feasible, whatever a backend says (daqp has called such problems
+            # infeasible): the exact active-set method from a feasible point finds the optimum.
+            rescued = polish(p, _feasible_point(p))
+            if rescued is not None:
+                message = (
+                    f"{name} failed ({status}); the exact active-set method from a feasible point gave the optimum"
+                )
+                return self._done(Z, dU, bounds, p, rescued, StepStatus.POLISHED, t0, iterations, message)
         if x is None:
             self.backend.reset()
             if raw is None:
@@ -296,6 +338,35 @@ class QP(CheckedSolver):
             message,
             slack,
             len(ws.rows),
+        )
+
+    def _box_done(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        inner: Solution,
+        constraints: Sequence[LinearInequality],
+        t0: float,
+    ) -> Step:
+        """The step when the box optimum meets every row: the rows inactive, every slack zero."""
+        n = Z.shape[1]
+        slacks = sum(1 for c in constraints if c.soft)
+        state = inner.working_set.state + (-1,) * slacks
+        x = inner.x if not slacks else np.concatenate((inner.x, np.zeros(slacks)))
+        self._ws = WorkingSet(state, ())
+        self._last = x
+        dq = inner.x.copy()
+        return Step(
+            dq,
+            StepStatus.OPTIMAL,
+            time.perf_counter() - t0,
+            inner.task_error,
+            n - state[:n].count(0),
+            False,
+            False,
+            0,
+            "",
         )
 
     def _projected(

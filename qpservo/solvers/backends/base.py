@@ -123,13 +123,21 @@ class Backend:
         shape = (p.nx, p.m)
         try:
             lb, ub = self._bounds(p)
-            if self._shape != shape:
+            warm = self._shape == shape
+            if warm:
+                self._update(p, lb, ub)
+            else:
                 self._drop()
                 self._setup(p, lb, ub)
                 self._shape = shape
-            else:
-                self._update(p, lb, ub)
             raw, ok, status, iterations = self._solve(p, x0, time_limit)
+            if not ok and warm:
+                # A warm start can mislead a solver (daqp has reported a feasible problem infeasible
+                # from the last period's active set): try once more from a fresh workspace.
+                self._drop()
+                self._setup(p, lb, ub)
+                raw, ok, status, more = self._solve(p, None, time_limit)
+                iterations += more
         except Exception as exc:  # any solver error ends in a result, never in the caller's loop
             self.reset()
             return BackendResult(None, False, f"raised {type(exc).__name__}: {exc}", 0)
