@@ -7,6 +7,7 @@ exclude_docs: |
   /make_figures.py
 not_in_nav: |
   /figures/seed/summary.md
+  /figures/cases/results.md
   /results/
 
 theme:
@@ -26,6 +27,7 @@ nav:
   - Tutorial: tutorial.md
   - Theory: theory.md
   - Constraints: constraints.md
+  - Standard cases: cases.md
   - API reference: api.md
   - Analysis: analysis.md
   - Vision: vision.md

@@ -194,6 +194,19 @@ def pa10_models() -> tuple[Robot, Camera]:
     return pa10(), pa10_camera()
 
 
+@lru_cache(maxsize=1)
+def panda_models() -> tuple[Robot, Camera]:
+    """The built-in Franka Panda and its flange camera, built once per (worker) process."""
+    from qpservo.models import panda, panda_camera
+
+    return panda(), panda_camera()
+
+
+def robot_models(robot: str) -> tuple[Robot, Camera]:
+    """The models of ``--robot``: ``"pa10"`` (the 2016 workcell) or ``"panda"``."""
+    return panda_models() if robot == "panda" else pa10_models()
+
+
 def _git_commit() -> str:
     try:
         out = subprocess.run(

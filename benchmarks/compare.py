@@ -32,7 +32,7 @@ from benchmarks.common import (
     controller_names,
     environment,
     get_controller,
-    pa10_models,
+    robot_models,
 )
 from qpservo.sequences import SEQUENCE_NAMES
 from qpservo.trace import SUMMARY_KEYS
@@ -53,8 +53,11 @@ QUICK_CONTROLLERS = {
     "acceleration": ("pinv-scale-acc", "qp-daqp-acc", "qp-daqp-acc-fov"),
 }
 
+#: The arms of ``--robot`` and their sequences.
+ROBOTS = {"pa10": SEQUENCE_NAMES, "panda": ("panda",)}
+
 #: Keys of a record: the run's parameters, then `Trace.summary()`'s.
-RECORD_KEYS = ("sequence", "points", "dt", "controller", "tau", "depth", *SUMMARY_KEYS)
+RECORD_KEYS = ("robot", "sequence", "points", "dt", "controller", "tau", "depth", *SUMMARY_KEYS)
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,7 @@ class Cell:
     controller: str
     tau: float | str
     depth: float | str
+    robot: str = "pa10"
 
 
 def run_cell(cell: Cell) -> dict[str, Any]:
@@ -75,13 +79,20 @@ def run_cell(cell: Cell) -> dict[str, Any]:
 
     # Fallbacks are counted in the records; keep their log lines off the progress bar.
     logging.getLogger("qpservo").setLevel(logging.ERROR)
-    robot, camera = pa10_models()
+    robot, camera = robot_models(cell.robot)
     controller = get_controller(cell.controller)
+    sequence: Any = cell.sequence
+    marker_start: Any = None
+    if cell.robot == "panda":
+        from qpservo.models import PANDA_MARKER_START, panda_marker_poses
+
+        sequence, marker_start = panda_marker_poses(), PANDA_MARKER_START
     trace = simulate(
         robot,
         camera,
-        cell.sequence,
+        sequence,
         cell.points,
+        marker_start=marker_start,
         solver=controller.solver(),
         dt=cell.dt,
         tau=cell.tau,
@@ -90,6 +101,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         terms=controller.terms,
     )
     record: dict[str, Any] = {
+        "robot": cell.robot,
         "sequence": cell.sequence,
         "points": cell.points,
         "dt": cell.dt,
@@ -182,6 +194,13 @@ def build_parser() -> argparse.ArgumentParser:
         f"{ACCELERATION_BASELINE}.",
     )
     p.add_argument(
+        "--robot",
+        choices=tuple(ROBOTS),
+        default="pa10",
+        help="the arm: the 2016 PA10 on the course's sequences (default), or the Franka Panda on its figure-eight "
+        "(sequence 'panda'; --sequences is then ignored)",
+    )
+    p.add_argument(
         "--sequences",
         type=_csv_list(str, SEQUENCE_NAMES),
         default=SEQUENCE_NAMES,
@@ -249,7 +268,15 @@ def make_cells(args: argparse.Namespace) -> list[Cell]:
         seqs, pts, dts = args.sequences, args.points, args.dt
         default = tuple(controller_names(args.limits))
     ctrls = args.controllers if args.controllers is not None else default
-    return [Cell(s, int(n), float(d), c, args.tau, args.depth) for s in seqs for n in pts for d in dts for c in ctrls]
+    if args.robot != "pa10":
+        seqs = ROBOTS[args.robot]
+    return [
+        Cell(s, int(n), float(d), c, args.tau, args.depth, args.robot)
+        for s in seqs
+        for n in pts
+        for d in dts
+        for c in ctrls
+    ]
 
 
 def _progress(iterable: Iterable[dict[str, Any]], total: int, quiet: bool) -> Iterator[dict[str, Any]]:

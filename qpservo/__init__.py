@@ -38,7 +38,7 @@ from .limits import (
     make_context,
 )
 from .measurement import Measurement, MeasurementSource, ProjectedPoints
-from .models import pa10, pa10_camera
+from .models import free_camera, pa10, pa10_camera, panda, panda_camera
 from .robot import JointLimits, Robot
 from .sequences import MARKER_START, SEQUENCE_NAMES, load_sequence, marker_points
 from .sim import simulate
@@ -109,6 +109,7 @@ __all__ = [
     "VelocityLimit",
     "__version__",
     "available_backends",
+    "free_camera",
     "image_task",
     "joint_step_bounds",
     "load_sequence",
@@ -117,6 +118,8 @@ __all__ = [
     "motion_time",
     "pa10",
     "pa10_camera",
+    "panda",
+    "panda_camera",
     "points_in_camera",
     "report_image_jacobian",
     "simulate",

@@ -13,8 +13,8 @@ from .errors import NonFiniteError, RangeError, ShapeError
 FloatArray = NDArray[np.float64]
 
 
-def _shape_text(shape: Sequence[int | str | None]) -> str:
-    parts = ["N" if s is None else str(s) for s in shape]
+def _shape_text(shape: Sequence[int | str | None], names: Sequence[str] | None = None) -> str:
+    parts = list(names) if names is not None else ["N" if s is None else str(s) for s in shape]
     return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
 
 
@@ -25,10 +25,12 @@ def as_float_array(
     *,
     units: str = "",
     finite: bool = True,
+    names: Sequence[str] | None = None,
 ) -> FloatArray:
     """Return ``value`` as a float64 array of the given shape, or raise a named error.
 
-    ``None`` in ``shape`` accepts any length along that axis.
+    ``None`` in ``shape`` accepts any length along that axis; ``names`` describes the axes in messages
+    (``("2N", "n")``), by default ``N`` for any length.
     """
     if np.iscomplexobj(value):
         raise ShapeError(f"{name}: expected real numbers{' ' + units if units else ''}, got a complex value {value!r}")
@@ -37,12 +39,12 @@ def as_float_array(
     except (TypeError, ValueError, OverflowError) as exc:
         unit_text = f" {units}" if units else ""
         raise ShapeError(
-            f"{name}: expected a numeric array of shape {_shape_text(shape)}{unit_text}, got {value!r}"
+            f"{name}: expected a numeric array of shape {_shape_text(shape, names)}{unit_text}, got {value!r}"
         ) from exc
     ok = arr.ndim == len(shape) and all(s is None or s == d for s, d in zip(shape, arr.shape, strict=False))
     if not ok:
         unit_text = f" {units}" if units else ""
-        raise ShapeError(f"{name}: expected shape {_shape_text(shape)}{unit_text}, got {arr.shape}")
+        raise ShapeError(f"{name}: expected shape {_shape_text(shape, names)}{unit_text}, got {arr.shape}")
     if finite and not np.isfinite(arr).all():
         raise NonFiniteError(f"{name}: expected finite values, got NaN or inf in {np.array2string(arr, threshold=12)}")
     return arr
@@ -75,7 +77,15 @@ def vector_fast(value: ArrayLike, name: str, n: int, *, units: str = "") -> Floa
     return as_float_array(value, name, (n,), units=units)
 
 
-def matrix_fast(value: ArrayLike, name: str, rows: int | None, cols: int | None, *, units: str = "") -> FloatArray:
+def matrix_fast(
+    value: ArrayLike,
+    name: str,
+    rows: int | None,
+    cols: int | None,
+    *,
+    units: str = "",
+    names: Sequence[str] | None = None,
+) -> FloatArray:
     """`as_float_array` for a 2-D array, with a fast path like `vector_fast`."""
     if (
         type(value) is np.ndarray
@@ -86,7 +96,7 @@ def matrix_fast(value: ArrayLike, name: str, rows: int | None, cols: int | None,
         and math.isfinite(float(np.add.reduce(value, axis=None)))
     ):
         return value
-    return as_float_array(value, name, (rows, cols), units=units)
+    return as_float_array(value, name, (rows, cols), units=units, names=names)
 
 
 def positive_float(value: float, name: str, *, what: str, units: str = "") -> float:

@@ -27,7 +27,7 @@ from .camera import Camera
 from .controller import DEFAULT_LIMITS, ImageServo, ServoStep
 from .errors import DepthError, RangeError, ShapeError, TimingError
 from .limits import Limit
-from .measurement import Measurement, MeasurementSource, ProjectedPoints
+from .measurement import MIN_DEPTH, Measurement, MeasurementSource, ProjectedPoints, marker_points_in_camera
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
 from .solvers.base import StepSolver
@@ -334,7 +334,8 @@ def simulate(
     q0
         Start configuration [rad]; default ``robot.home``. Must lie within the limits.
     marker_start
-        ``(4, 4)`` marker pose defining the target pixels; default the workcell's starting pose.
+        ``(4, 4)`` marker pose defining the target pixels; default the workcell's starting pose for the
+        course's sequences (named or a motion file), the first pose for an array or a static scene.
     target
         ``(N, 2)`` target pixels [px], given directly; default the points' projection from ``q0``
         with the marker at ``marker_start`` (as in 2016).
@@ -366,6 +367,8 @@ def simulate(
     ShapeError
         If the points are not visible at the start (without ``target``), or an argument has the wrong
         shape.
+    DepthError
+        If a tracked point is behind the camera at ``q0`` on the sequence's first pose.
     """
     run, params = _prepare(
         robot,
@@ -458,11 +461,22 @@ def _prepare(
     source.reset()
     if feedforward is not None:
         feedforward.reset()
+    R, t, _ = robot.camera_kinematics(q)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    behind = np.flatnonzero(marker_points_in_camera(T, poses[0], pts)[:, 2] <= MIN_DEPTH)
+    if behind.size:
+        raise DepthError(
+            f"sequence: points {behind.tolist()} are behind the camera at q0 (the sequence's first pose); "
+            "expected every tracked point in front of the camera"
+        )
     if target is None:
-        start = MARKER_START if marker_start is None else as_float_array(marker_start, "marker_start", (4, 4))
-        R, t, _ = robot.camera_kinematics(q)
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, t
+        if marker_start is not None:
+            start = as_float_array(marker_start, "marker_start", (4, 4))
+        else:
+            # The course's files start from the workcell's marker pose (the 2016 targets); a sequence
+            # of your own starts from its first pose.
+            start = MARKER_START if seq_name not in ("array", "static") else poses[0]
         first = source.measure(T, start, pts)
         uv, reason = _sanitised(first)
         if uv is None or np.isnan(uv).any():

@@ -260,10 +260,6 @@ def test_desired_interaction_without_target_depth_is_named() -> None:
         ImageServo(cam, Camera.normalized(), QP(), target=target, interaction="mean")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core: simulate does not check a static scene at the start when target= is given (reported to the lead)",
-)
 def test_static_scene_with_points_behind_the_camera_is_named() -> None:
     start = np.eye(4)
     start[2, 3] = 0.75  # beyond the object plane, looking away from it

@@ -280,7 +280,7 @@ def check_problem(Z: ArrayLike, dU: ArrayLike, bounds: object) -> tuple[FloatArr
     ShapeError, NonFiniteError, BoundsError
         Naming the argument.
     """
-    Za = matrix_fast(Z, "Z", None, None, units="[px/rad]")
+    Za = matrix_fast(Z, "Z", None, None, units="[px/rad]", names=("2N", "n"))
     if Za.shape[0] == 0 or Za.shape[1] == 0:
         raise ShapeError(f"Z: expected at least one row and one column, shape (2N, n) [px/rad], got {Za.shape}")
     dUa = vector_fast(dU, "dU", Za.shape[0], units="[px]")
