@@ -2,13 +2,16 @@
 
 Every ``plot_*`` function returns a `matplotlib.figure.Figure` built directly (no
 ``pyplot``, so no global state and no display is needed) and, with ``path=...``, also saves it:
-the file's suffix picks the format (``.png`` or ``.svg``). Axes are labelled with units. The
+the file's suffix picks the format (``.png`` or ``.svg``). Axes and titles carry units. The
 figures only display what a `Trace` (or a list of run records) holds; the
 only arithmetic done here is scaling for display (joint limits to ``[-1, 1]``, seconds to
-milliseconds, unwrapping angles).
+milliseconds, unwrapping angles) and finding what to mark (`lost_spans`: steps without a
+measurement, shaded, never drawn as a zero error; `rpy_branch_switches`: the gimbal-lock jumps of
+RPY angles; `coinciding_controllers`: sweeps that coincide, drawn once).
 
 `figure_data` and `figure_to_csv` read back the plotted lines of any of these figures,
-so a figure can be saved together with exactly the data it shows.
+so a figure can be saved together with exactly the data it shows. `plot_detection` draws a marker
+detection on its image; `animate_run` (from `qpservo.animation`) animates runs as GIF or MP4.
 
 Importing this module imports matplotlib; ``import qpservo`` does not.
 """
@@ -27,7 +30,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import LogFormatter
+from numpy.typing import ArrayLike
 
+from .animation import animate_run
 from .errors import RangeError, ShapeError
 
 if TYPE_CHECKING:
@@ -37,8 +42,12 @@ if TYPE_CHECKING:
 __all__ = [
     "FIGURE_FORMATS",
     "PlottedPoint",
+    "animate_run",
+    "coinciding_controllers",
     "figure_data",
     "figure_to_csv",
+    "lost_spans",
+    "plot_detection",
     "plot_error",
     "plot_error_vs_dt",
     "plot_image_paths",
@@ -48,6 +57,7 @@ __all__ = [
     "plot_prediction",
     "plot_solve_times",
     "plot_tool_pose",
+    "rpy_branch_switches",
     "save_figure",
 ]
 
@@ -56,6 +66,9 @@ FIGURE_FORMATS = (".png", ".svg")
 
 #: Resolution of saved PNG files [dots per inch].
 _DPI = 100
+
+#: Legend text of the gimbal-lock marks of `plot_tool_pose`.
+_GIMBAL_LOCK_LABEL = "gimbal lock:\nRPY switches branch"
 
 #: Keys a record of `plot_error_vs_dt` must have.
 _RECORD_KEYS = ("sequence", "points", "dt", "controller")
@@ -134,6 +147,8 @@ def _run_label(trace: Trace) -> str:
     p = trace.params
     parts = [str(p.get("solver", "")), str(p.get("sequence", "")), f"{p.get('points', '?')} pt"]
     parts.append(f"ΔT = {trace.dt * 1e3:g} ms")
+    if "tau" in p:
+        parts.append(f"τ = {_tau_text(p['tau'])}")
     return ", ".join(part for part in parts if part)
 
 
@@ -146,24 +161,89 @@ def _title(fig: Figure, title: str | None, default: str) -> None:
         fig.suptitle(text)
 
 
+def _plain_number(x: float, span: float) -> str:
+    """``x`` as a plain decimal (5, 0.02, 1000, 10 000), with enough decimals to tell apart ticks ``span`` apart."""
+    if x == 0.0:
+        return "0"
+    decimals = 0
+    if 0.0 < span < 10.0:
+        decimals = max(decimals, 1 - int(np.floor(np.log10(span))))
+    if abs(x) < 1.0:
+        decimals = max(decimals, 1 - int(np.floor(np.log10(abs(x)))))
+    text = f"{x:.{min(decimals, 12)}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    whole, dot, frac = text.partition(".")
+    if abs(x) >= 10_000:  # digits grouped by a thin space: 10 000, 100 000
+        sign = "−" if whole.startswith("-") else ""
+        digits = whole.lstrip("-")
+        groups = [digits[max(0, i - 3) : i] for i in range(len(digits), 0, -3)][::-1]
+        whole = sign + "\u2009".join(groups)
+    return whole + dot + frac
+
+
+class _PlainLogFormatter(LogFormatter):
+    """Log-axis labels in one format, plain numbers: 5, 10, 100, 1000, 10 000 (never 1e4 or 5.189e1)."""
+
+    def _num_to_string(self, x: float, vmin: float, vmax: float) -> str:
+        return _plain_number(float(x), float(vmax - vmin))
+
+
 def _plain_log_ticks(ax: Axes) -> None:
-    """Log axes labelled with plain numbers (5, 10, 100), minor ticks only on short ranges."""
+    """Log axes labelled with plain numbers (5, 10, 100, 10 000), minor ticks only on short ranges."""
     for axis in (ax.xaxis, ax.yaxis):
         if axis.get_scale() == "log":
-            axis.set_major_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1.0, 0.4)))
-            axis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1.0, 0.4)))
+            axis.set_major_formatter(_PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1.0, 0.4)))
+            axis.set_minor_formatter(_PlainLogFormatter(labelOnlyBase=False, minor_thresholds=(1.0, 0.4)))
 
 
-def _mark_lost(ax: Axes, trace: Trace) -> None:
-    """Shade the steps on which the marker was lost (the robot held still)."""
-    if not trace.lost.any():
-        return
-    t = trace.t
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(first, last)`` step indices of each run of consecutive True entries of ``mask``."""
+    flags = np.asarray(mask, dtype=bool).ravel()
+    if not flags.any():
+        return []
+    edges = np.diff(np.concatenate(([0], flags.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def lost_spans(trace: Trace) -> list[tuple[float, float]]:
+    """The time spans on which a run had no measurement (``trace.lost``), consecutive steps merged.
+
+    Parameters
+    ----------
+    trace
+        The run.
+
+    Returns
+    -------
+    list of (float, float)
+        ``(start, end)`` [s] of each span: from half a period before its first lost step to half a
+        period after its last, so a span covers its steps' samples.
+    """
     half = 0.5 * trace.dt
-    first = True
-    for k in np.flatnonzero(trace.lost):
-        ax.axvspan(t[k] - half, t[k] + half, color="0.85", zorder=0, label="marker lost" if first else "_lost")
-        first = False
+    return [(float(trace.t[a] - half), float(trace.t[b] + half)) for a, b in _runs(trace.lost)]
+
+
+def _mark_lost(ax: Axes, trace: Trace, *, color: str = "0.8", label: str | None = None, alpha: float = 1.0) -> None:
+    """Shade the spans on which the marker was lost (the robot held still); one legend entry."""
+    spans = lost_spans(trace)
+    if not spans:
+        return
+    n = int(np.count_nonzero(trace.lost))
+    text = f"marker lost ({n} steps, robot held still)" if label is None else label
+    for i, (start, end) in enumerate(spans):
+        ax.axvspan(start, end, color=color, alpha=alpha, zorder=0, linewidth=0, label=text if i == 0 else "_lost")
+
+
+def _tau_text(tau: Any) -> str:
+    """A run's compute time τ with its unit: ``"2 ms"``, or ``"measured"``."""
+    if isinstance(tau, str):
+        return tau
+    try:
+        return f"{float(tau) * 1e3:g} ms"
+    except (TypeError, ValueError):
+        return str(tau)
 
 
 # ----------------------------------------------------------------------------- run figures
@@ -180,8 +260,9 @@ def plot_image_paths(
 ) -> Figure:
     """The tracked points' paths in the image plane: the standard IBVS figure.
 
-    Each point's measured pixels over the run as a line (a gap where it was lost, the last pixel
-    seen marked with an ×), its target as a cross, and the image border as a rectangle.
+    Each point's measured pixels over the run as a line (its first pixel circled, a gap where it
+    was lost, the last pixel seen marked with an ×), its target as a cross, and the image border as
+    a rectangle.
 
     Parameters
     ----------
@@ -220,6 +301,8 @@ def plot_image_paths(
             uv = trace.pixels[:, j, :]
             ax.plot(uv[:, 0], uv[:, 1], color=colour, linewidth=1.0, label=name if j == 0 else "_path")
             seen = np.flatnonzero(np.isfinite(uv[:, 0]))
+            if seen.size:
+                ax.plot(*uv[seen[0]], marker="o", mfc="none", color=colour, markersize=6, label="_start")
             if seen.size and seen[-1] < uv.shape[0] - 1:
                 ax.plot(*uv[seen[-1]], marker="x", color=colour, markersize=8, label="_lost")
     target = traces[0].target
@@ -228,6 +311,7 @@ def plot_image_paths(
     ax.set_ylabel(f"v [{unit}]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.invert_yaxis()
+    ax.plot([], [], marker="o", mfc="none", linestyle="none", color="0.3", label="start")
     if any(t.lost.any() for t in traces):
         ax.plot([], [], marker="x", linestyle="none", color="0.3", label="last pixel before a loss")
     ax.legend(loc="best", fontsize="small")
@@ -341,14 +425,42 @@ def plot_joints(trace: Trace, *, title: str | None = None, path: _PathLike | Non
     return _save(fig, path)
 
 
+def rpy_branch_switches(tool_pose: ArrayLike) -> np.ndarray:
+    """Steps at which the RobWork roll-pitch-yaw angles switch branch (the gimbal lock at pitch ±π/2).
+
+    After unwrapping (`numpy.unwrap`) the roll and yaw of a smoothly turning tool change little
+    from one step to the next, except where the pitch passes ±π/2: there the representation
+    switches to ``(roll ± π, ±π − pitch, yaw ± π)``, and roll or yaw jumps by about π.
+
+    Parameters
+    ----------
+    tool_pose
+        ``(K, 6)`` x, y, z [m], roll, pitch, yaw [rad] per step (`Trace.tool_pose`).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(J,)`` int: the steps k at which the switch happens, between step k − 1 and step k.
+    """
+    pose = np.asarray(tool_pose, dtype=float)
+    if pose.ndim != 2 or pose.shape[1] != 6:
+        raise ShapeError(f"tool_pose: expected shape (K, 6), got {pose.shape}")
+    if pose.shape[0] < 2:
+        return np.zeros(0, dtype=np.int64)
+    angles = np.unwrap(pose[:, 3:], axis=0)
+    jump = np.abs(np.diff(angles[:, [0, 2]], axis=0)).max(axis=1) > 0.5 * np.pi
+    return (np.flatnonzero(jump) + 1).astype(np.int64)
+
+
 def plot_tool_pose(trace: Trace, *, title: str | None = None, path: _PathLike | None = None) -> Figure:
-    """Tool position and RobWork roll, pitch, yaw over time.
+    """Tool position and RobWork roll, pitch, yaw over time, the gimbal-lock switches marked.
 
     The angles are unwrapped (`numpy.unwrap`) so a roll near ±π, which RobWork's RPY
     reports as jumps between −π and π, is drawn as the continuous angle it is. Unwrapping cannot
     remove the other discontinuity of RPY angles: where the pitch passes ±π/2 (gimbal lock) the
     representation switches to ``(roll ± π, ±π − pitch, yaw ± π)``, so roll and yaw jump by π and
-    the pitch turns back, although the tool turns smoothly.
+    the pitch turns back, although the tool turns smoothly. Those steps (`rpy_branch_switches`)
+    are marked with a dotted vertical line and a note.
 
     Parameters
     ----------
@@ -371,15 +483,34 @@ def plot_tool_pose(trace: Trace, *, title: str | None = None, path: _PathLike | 
     angles = np.unwrap(pose[:, 3:], axis=0)
     for i, name in enumerate(("roll", "pitch", "yaw")):
         ax_r.plot(trace.t, angles[:, i], label=name)
-    ax_p.set_title("Tool position (world frame)")
+    switches = rpy_branch_switches(pose)
+    for k in switches:
+        t_switch = 0.5 * (trace.t[k - 1] + trace.t[k])
+        # A reference line, not data: its label starts with "_" so figure_data leaves it out.
+        ax_r.axvline(t_switch, color="k", linestyle=":", linewidth=1.2, label="_gimbal_lock")
+        ax_r.annotate(
+            f"pitch = ±π/2\nbetween t = {trace.t[k - 1]:g} s\nand {trace.t[k]:g} s",
+            xy=(t_switch, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(-4, -4),
+            textcoords="offset points",
+            ha="right",
+            va="top",
+            fontsize="small",
+        )
+    ax_p.set_title("Tool position x, y, z [m] (world frame)")
     ax_p.set_ylabel("position [m]")
-    ax_r.set_title("Tool orientation (RobWork RPY, unwrapped)")
+    ax_r.set_title("Tool orientation roll, pitch, yaw [rad] (RobWork RPY, unwrapped)")
     ax_r.set_ylabel("angle [rad]")
     for ax in (ax_p, ax_r):
         _mark_lost(ax, trace)
         ax.set_xlabel("time t [s]")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5))
+        handles, texts = ax.get_legend_handles_labels()
+        if ax is ax_r and switches.size:
+            handles.append(Line2D([], [], color="k", linestyle=":", linewidth=1.2))
+            texts.append(_GIMBAL_LOCK_LABEL)
+        ax.legend(handles, texts, loc="center left", bbox_to_anchor=(1.0, 0.5))
     _title(fig, title, f"Tool pose ({_run_label(trace)})")
     return _save(fig, path)
 
@@ -439,9 +570,9 @@ def plot_error(
 ) -> Figure:
     """Pixel error ``e_k`` (``trace.step_error``: the largest point error) over time, runs overlaid.
 
-    Steps where the marker was lost have no error and leave a gap in their line; they are
-    marked with crosses on the time axis. Runs cycle through four line styles, so identical runs
-    stay distinguishable.
+    Steps where the marker was lost have no error: the run's line has a gap there, and the span is
+    shaded in the run's colour (never drawn as a zero error). Runs cycle through four line styles,
+    so identical runs stay distinguishable.
 
     Parameters
     ----------
@@ -452,14 +583,14 @@ def plot_error(
     logy
         Logarithmic error axis.
     title
-        Figure title.
+        Figure title; default names the period ΔT [ms] and compute time τ [ms] the runs share.
     path
         Save the figure there (``.png`` or ``.svg``).
 
     Returns
     -------
     Figure
-        One axes: e_k [px] against t [s].
+        One axes: e_k [px] against t [s], lost spans shaded.
 
     Raises
     ------
@@ -474,24 +605,38 @@ def plot_error(
         raise ShapeError(f"labels: expected {len(traces)} labels, one per trace, got {len(names)}")
     fig, (ax,) = _new_figure(1)
     styles = ["-", "--", ":", "-."]  # overlapping runs stay visible
+    hatches = ["//", "\\\\", "xx", ".."]
+    several_lost = sum(bool(tr.lost.any()) for tr in traces) > 1
     for i, (tr, name) in enumerate(zip(traces, names, strict=True)):
         (line,) = ax.plot(tr.t, tr.step_error, label=name, linestyle=styles[i % len(styles)])
-        if tr.lost.any():
-            ax.plot(
-                tr.t[tr.lost],
-                np.zeros(int(tr.lost.sum())),
-                linestyle="none",
-                marker="x",
-                color=line.get_color(),
-                label=f"{name}: marker lost",
+        n_lost = int(np.count_nonzero(tr.lost))
+        for j, (start, end) in enumerate(lost_spans(tr)):
+            ax.axvspan(
+                start,
+                end,
+                facecolor=line.get_color(),
+                alpha=0.2,
+                hatch=hatches[i % len(hatches)] if several_lost else None,
+                edgecolor=line.get_color(),
+                linewidth=0,
+                zorder=0,
+                label=f"{name}: marker lost ({n_lost} steps, no error measured)" if j == 0 else "_lost",
             )
     if logy:
         ax.set_yscale("symlog", linthresh=1.0)
+    else:
+        ax.set_ylim(bottom=0.0)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("pixel error e_k [px]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
-    _title(fig, title, "Pixel error over time")
+    periods = {tr.dt for tr in traces}
+    taus = {_tau_text(tr.params["tau"]) for tr in traces if "tau" in tr.params}
+    context = [f"ΔT = {periods.pop() * 1e3:g} ms"] if len(periods) == 1 else []
+    if len(taus) == 1:
+        context.append(f"τ = {taus.pop()}")
+    default = "Pixel error e_k [px] over time" + (f" ({', '.join(context)})" if context else "")
+    _title(fig, title, default)
     return _save(fig, path)
 
 
@@ -570,21 +715,94 @@ def plot_prediction(
 # ----------------------------------------------------------------------------- sweep figure
 
 
+#: Axis labels of the record keys `plot_error_vs_dt` is usually given.
+_KEY_LABELS = {
+    "max_error_px": "max pixel error, all steps [px]",
+    "max_error_after_start_px": "max pixel error after step 0 [px]",
+    "rms_error_px": "RMS pixel error, all steps [px]",
+    "rms_error_after_start_px": "RMS pixel error after step 0 [px]",
+}
+
+#: An ``"auto"`` error axis is logarithmic when its largest value exceeds its smallest by this factor.
+_AUTO_LOG_RATIO = 3.0
+
+
+def _key_label(key: str) -> str:
+    return _KEY_LABELS.get(key, f"{key.removesuffix('_px').replace('_', ' ')} [px]")
+
+
+def _coincide(a: Mapping[Any, tuple[float, bool]], b: Mapping[Any, tuple[float, bool]], tol: float) -> bool:
+    """Two controllers' sweeps are the same runs with the same values (within ``tol`` [px]) and losses."""
+    if a.keys() != b.keys():
+        return False
+    for k, (ea, la) in a.items():
+        eb, lb = b[k]
+        if la != lb or np.isnan(ea) != np.isnan(eb) or (not np.isnan(ea) and abs(ea - eb) > tol):
+            return False
+    return True
+
+
+def coinciding_controllers(
+    records: Iterable[Mapping[str, Any]], *, key: str = "max_error_px", tol: float = 0.05
+) -> list[list[str]]:
+    """Group the controllers of a sweep whose results coincide on every run.
+
+    Two controllers coincide when they have records for the same ``(sequence, points, dt)`` runs,
+    their ``key`` values differ by at most ``tol`` on each, and they lost the marker on the same
+    runs (``lost_steps > 0``). QP backends solving the same problem exactly typically coincide.
+
+    Parameters
+    ----------
+    records
+        One mapping a run, with ``sequence``, ``points``, ``dt`` [s], ``controller`` and ``key``.
+    key
+        The compared value [px].
+    tol
+        Largest difference still counted as the same [px].
+
+    Returns
+    -------
+    list of list of str
+        The groups, in order of first appearance; a controller that coincides with no other is a
+        group of one.
+    """
+    series: dict[str, dict[tuple[str, int, float], tuple[float, bool]]] = {}
+    for r in records:
+        run = (str(r["sequence"]), int(r["points"]), round(float(r["dt"]), 12))
+        series.setdefault(str(r["controller"]), {})[run] = (float(r[key]), int(r.get("lost_steps", 0)) > 0)
+    groups: list[list[str]] = []
+    for ctrl, values in series.items():
+        for group in groups:
+            if _coincide(series[group[0]], values, tol):
+                group.append(ctrl)
+                break
+        else:
+            groups.append([ctrl])
+    return groups
+
+
 def plot_error_vs_dt(
     records: Iterable[Mapping[str, Any]],
     *,
     key: str = "max_error_px",
     sequences: Sequence[str] | None = None,
     logx: bool = True,
-    logy: bool = True,
+    logy: bool | Literal["auto"] = "auto",
+    coincide_px: float = 0.05,
     title: str | None = None,
     path: _PathLike | None = None,
 ) -> Figure:
     """Maximum pixel error against the control period ΔT, one subplot a sequence.
 
     Each ``(controller, points)`` pair is one line (colour: controller, line style: point set).
-    Runs in which the marker was lost (``lost_steps > 0`` in the record) are marked with a cross:
-    their maximum covers only the steps on which the marker was seen.
+    Controllers whose results coincide on every run (`coinciding_controllers`, e.g. QP backends
+    solving the same problem exactly) are drawn once, named together ``"qp-daqp = qp-osqp"``, so no
+    line hides another. Lines are drawn from wide to narrow, so where two controllers agree on a
+    panel the later one shows inside the earlier. Runs in which the marker was lost
+    (``lost_steps > 0`` in the record) are marked with a cross at their value: their maximum covers
+    only the steps on which the marker was seen.
+
+    The legend has one entry a controller (group), one a point set and one for the crosses.
 
     Parameters
     ----------
@@ -595,8 +813,15 @@ def plot_error_vs_dt(
         The record value to plot [px], e.g. ``"max_error_px"`` or ``"max_error_after_start_px"``.
     sequences
         Sequences to show, in order; default the sequences in the records, in order of appearance.
-    logx, logy
-        Logarithmic ΔT and error axes.
+    logx
+        Logarithmic ΔT axis.
+    logy
+        Logarithmic error axis: True, False, or ``"auto"`` (default): per panel, logarithmic when
+        its errors span more than a factor of 3, else linear from 0 (a flat line stays flat,
+        without an offset or exponent on the ticks).
+    coincide_px
+        Controllers whose ``key`` values differ by at most this much on every run [px] count as
+        coinciding.
     title
         Figure title.
     path
@@ -619,14 +844,20 @@ def plot_error_vs_dt(
         missing = [k for k in (*_RECORD_KEYS, key) if k not in row]
         if missing:
             raise ShapeError(f"records[{i}]: missing keys {missing}")
+    if logy not in (True, False, "auto"):
+        raise RangeError(f"logy: expected True, False or 'auto', got {logy!r}")
     seqs = list(dict.fromkeys(str(r["sequence"]) for r in rows)) if sequences is None else list(sequences)
-    controllers = list(dict.fromkeys(str(r["controller"]) for r in rows))
+    groups = coinciding_controllers(rows, key=key, tol=coincide_px)
     point_sets = sorted({int(r["points"]) for r in rows})
-    colours = {c: f"C{i}" for i, c in enumerate(controllers)}
-    styles = ["-", "--", ":", "-."]
-    fig, axes = _new_figure(1, len(seqs), size=(4.2 * len(seqs) + 1.0, 4.2))
+    colours = [f"C{i % 10}" for i in range(len(groups))]
+    widths = [1.2 + 1.6 * (len(groups) - 1 - i) / max(len(groups) - 1, 1) for i in range(len(groups))]
+    styles: list[Any] = ["-", "--", ":", "-."]
+    fig, axes = _new_figure(1, len(seqs), size=(4.2 * len(seqs) + 1.8, 4.2))
+    any_lost = False
     for ax, seq in zip(axes, seqs, strict=True):
-        for ctrl in controllers:
+        panel_values: list[float] = []
+        for g, group in enumerate(groups):
+            ctrl, name = group[0], " = ".join(group)
             for j, pts in enumerate(point_sets):
                 sel = [
                     r
@@ -638,34 +869,65 @@ def plot_error_vs_dt(
                 sel.sort(key=lambda r: float(r["dt"]))
                 dt_ms = np.array([float(r["dt"]) * 1e3 for r in sel])
                 err = np.array([float(r[key]) for r in sel])
-                name = f"{ctrl}, {pts} pt"
-                ax.plot(dt_ms, err, color=colours[ctrl], linestyle=styles[j % len(styles)], marker=".", label=name)
+                panel_values.extend(err[np.isfinite(err)].tolist())
+                label = f"{name}, {pts} pt"
+                ax.plot(
+                    dt_ms,
+                    err,
+                    color=colours[g],
+                    linestyle=styles[j % len(styles)],
+                    linewidth=widths[g],
+                    alpha=0.85,
+                    marker=".",
+                    markersize=2.0 + 1.5 * widths[g],
+                    label=label,
+                )
                 lost = np.array([int(r.get("lost_steps", 0)) > 0 for r in sel])
                 if lost.any():
+                    any_lost = True
                     ax.plot(
                         dt_ms[lost],
                         err[lost],
                         linestyle="none",
                         marker="x",
                         markersize=7,
-                        color=colours[ctrl],
-                        label=f"{name}: marker lost",
+                        color=colours[g],
+                        label=f"{label}: marker lost",
                     )
         if logx:
             ax.set_xscale("log")
-        if logy:
+        values = np.asarray(panel_values)
+        use_log = (
+            bool(logy)
+            if logy != "auto"
+            else bool(values.size and values.min() > 0 and values.max() > _AUTO_LOG_RATIO * values.min())
+        )
+        if use_log:
             ax.set_yscale("log")
+        else:
+            ax.ticklabel_format(axis="y", style="plain", useOffset=False)
+            top = float(values.max()) if values.size else 1.0
+            ax.set_ylim(0.0, 1.08 * top if top > 0 else 1.0)
         _plain_log_ticks(ax)
         ax.set_title(f"{seq} sequence")
         ax.set_xlabel("control period ΔT [ms]")
-        ax.set_ylabel(f"{key.removesuffix('_px').replace('_', ' ')} [px]")
+        ax.set_ylabel(_key_label(key))
         ax.grid(True, which="both", alpha=0.3)
-    handles: dict[str, Any] = {}
-    for ax in axes:
-        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            handles.setdefault(label, handle)
-    fig.legend(list(handles.values()), list(handles), fontsize="small", loc="outside right center")
-    fig.suptitle("Maximum pixel error against the control period" if title is None else title)
+    handles: list[Any] = []
+    for g, group in enumerate(groups):
+        text = " = ".join(group) + (" (coincide)" if len(group) > 1 else "")
+        handles.append(Line2D([], [], color=colours[g], linewidth=widths[g], marker=".", label=text))
+    for j, pts in enumerate(point_sets):
+        handles.append(
+            Line2D([], [], color="0.3", linestyle=styles[j % len(styles)], label=f"{pts} point{'s' if pts > 1 else ''}")
+        )
+    if any_lost:
+        handles.append(
+            Line2D([], [], color="0.3", linestyle="none", marker="x", markersize=7, label="marker lost in that run")
+        )
+    fig.legend(handles=handles, fontsize="small", loc="outside right center")
+    default = f"{_key_label(key).split(' [')[0].capitalize()} [px] against the control period ΔT [ms]"
+    fig.suptitle(default if title is None else title)
     return _save(fig, path)
 
 
@@ -718,7 +980,114 @@ def plot_solve_times(
     ax.grid(True, which="both", alpha=0.3)
     if drawn:
         ax.legend(fontsize="small", loc="lower right")
-    _title(fig, title, "Solve time per step")
+    _title(fig, title, "Solve time per step [µs]: share of steps solved within t")
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------------- vision figure
+
+
+def plot_detection(
+    image: ArrayLike,
+    detection: Any,
+    *,
+    title: str | None = None,
+    path: _PathLike | None = None,
+) -> Figure:
+    """A camera image with the marker detection drawn on it: the found centres and their order.
+
+    Each centre is a cross numbered in the detector's order (1 = red, then clockwise), joined in
+    that order by a thin polygon; where the detection has ellipse ``axes`` and ``angles`` (as
+    `qpservo.vision.Detection` has) the fitted ellipses are outlined too.
+
+    Parameters
+    ----------
+    image
+        ``(height, width, 3)`` uint8 BGR image (OpenCV's order, as `cv2.imread` returns) or
+        ``(height, width)`` grey image.
+    detection
+        The detection: anything with ``centres``, ``(N, 2)`` pixels ``(u, v)`` [px]; optional
+        ``axes`` ``(N, 2)`` semi-axes [px] and ``angles`` ``(N,)`` [rad], e.g. the result of
+        `qpservo.vision.detect_marker1`.
+    title
+        Figure title; default says how many centres were found.
+    path
+        Save the figure there (``.png`` or ``.svg``).
+
+    Returns
+    -------
+    Figure
+        One axes: the image, u [px] to the right and v [px] down.
+
+    Raises
+    ------
+    ShapeError
+        If the image is not ``(H, W)`` or ``(H, W, 3)``, or the centres are not ``(N, 2)``.
+    """
+    from matplotlib.patches import Ellipse
+
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        rgb = img[:, :, ::-1]
+    elif img.ndim == 2:
+        rgb = img
+    else:
+        raise ShapeError(f"image: expected shape (height, width, 3) BGR or (height, width), got {img.shape}")
+    centres = np.asarray(getattr(detection, "centres", detection), dtype=float)
+    if centres.ndim != 2 or centres.shape[1] != 2:
+        raise ShapeError(f"detection.centres: expected shape (N, 2) [px], got {centres.shape}")
+    h, w = rgb.shape[:2]
+    fig, (ax,) = _new_figure(1, size=(7.0, 7.0 * h / w + 0.6))
+    ax.imshow(rgb, cmap="gray" if rgb.ndim == 2 else None, extent=(-0.5, w - 0.5, h - 0.5, -0.5), interpolation="none")
+    axes = getattr(detection, "axes", None)
+    angles = getattr(detection, "angles", None)
+    if axes is not None and angles is not None:
+        semi = np.asarray(axes, dtype=float).reshape(-1, 2)
+        angle = np.asarray(angles, dtype=float).ravel()
+        for i, ((a, b), phi) in enumerate(zip(semi, angle, strict=False)):
+            ax.add_patch(
+                Ellipse(
+                    tuple(centres[i]),
+                    2 * a,
+                    2 * b,
+                    angle=float(np.degrees(phi)),
+                    fill=False,
+                    edgecolor="yellow",
+                    linewidth=1.2,
+                    label="fitted ellipse" if i == 0 else "_ellipse",
+                )
+            )
+    closed = np.vstack([centres, centres[:1]])
+    ax.plot(closed[:, 0], closed[:, 1], color="cyan", linewidth=0.9, label="order (1 → 2 → …)")
+    ax.plot(
+        centres[:, 0], centres[:, 1], linestyle="none", marker="+", markersize=14, mew=2, color="cyan", label="centres"
+    )
+    # Each number sits just outside its circle, away from the centroid of the centres.
+    centroid = centres.mean(axis=0)
+    reach = np.asarray(axes, dtype=float).reshape(-1, 2)[:, 0] if axes is not None else np.full(len(centres), 15.0)
+    for i, (u, v) in enumerate(centres):
+        away = np.array([u, v]) - centroid
+        norm = float(np.hypot(*away))
+        direction = away / norm if norm > 1e-9 else np.array([0.0, -1.0])
+        at = np.array([u, v]) + direction * (float(reach[i % len(reach)]) + 22.0)
+        ax.annotate(
+            str(i + 1),
+            xy=(u, v),
+            xytext=(float(at[0]), float(at[1])),
+            color="black",
+            fontsize="large",
+            fontweight="bold",
+            bbox={"boxstyle": "circle,pad=0.2", "facecolor": "cyan", "edgecolor": "none", "alpha": 0.9},
+            ha="center",
+            va="center",
+        )
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_xlabel("u [px]")
+    ax.set_ylabel("v [px]")
+    ax.legend(loc="lower right", fontsize="small")
+    default = f"Detected marker: {centres.shape[0]} centres (u, v) [px], in the detector's order"
+    _title(fig, title, default)
     return _save(fig, path)
 
 

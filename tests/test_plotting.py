@@ -181,6 +181,8 @@ def test_matplotlib_stays_out_of_the_library() -> None:
         "assert not any(m == 'matplotlib' or m.startswith('matplotlib.') for m in sys.modules), 'matplotlib'\n"
         "import qpservo.plotting\n"
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot'\n"
+        "assert 'cv2' not in sys.modules, 'cv2'\n"
+        "assert qpservo.plotting.animate_run.__module__ == 'qpservo.animation'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
 
@@ -195,3 +197,213 @@ def test_plot_solve_times(traces: dict[str, Trace], tmp_path: Path) -> None:
     assert {p.series for p in data} == {f"{name} ({STEPS} steps)" for name in traces}
     assert max(p.y for p in data) == pytest.approx(1.0)
     assert plotting.plot_solve_times({"none": []}).axes[0].texts
+
+
+# ----------------------------------------------------------------------------- issue 14: figures that tell their story
+
+
+@pytest.fixture(scope="module")
+def lost_runs() -> dict[str, Trace]:
+    """The whole medium sequence, 3 points, ΔT = 10 ms: the baseline loses the marker on steps 160-166."""
+    robot, camera = pa10(), pa10_camera()
+    return {
+        "baseline": simulate(robot, camera, "medium", 3, solver=PseudoInverse("scale"), dt=0.01),
+        "qp": simulate(robot, camera, "medium", 3, solver=QP("daqp"), dt=0.01),
+    }
+
+
+def _tick_texts(fig: Figure) -> list[str]:
+    fig.canvas.draw()
+    out: list[str] = []
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            out += [t.get_text() for t in axis.get_majorticklabels() + axis.get_minorticklabels() if t.get_text()]
+    return out
+
+
+def test_lost_steps_are_spans_never_zeros(lost_runs: dict[str, Trace], tmp_path: Path) -> None:
+    base = lost_runs["baseline"]
+    lost = np.flatnonzero(base.lost)
+    assert lost.size == 7 and np.all(np.diff(lost) == 1)
+    assert plotting.lost_spans(base) == [
+        pytest.approx((base.t[lost[0]] - 0.005, base.t[lost[-1]] + 0.005)),
+    ]
+    assert plotting.lost_spans(lost_runs["qp"]) == []
+    fig = plotting.plot_error(list(lost_runs.values()), labels=["baseline", "QP"], path=tmp_path / "e.png")
+    assert_png(tmp_path / "e.png")
+    data = plotting.figure_data(fig)
+    assert {p.series for p in data} == {"baseline", "QP"}  # no marker series for the lost steps
+    lost_t = set(base.t[base.lost].tolist())
+    at_lost = [p.y for p in data if p.series == "baseline" and p.x in lost_t]
+    assert len(at_lost) == 7 and all(np.isnan(at_lost))  # a gap, not a zero
+    assert not any(p.y == 0.0 and p.x in lost_t for p in data)
+    (ax,) = fig.axes
+    spans = [patch for patch in ax.patches if not str(patch.get_label()).startswith("_")]
+    assert len(spans) == 1 and "marker lost (7 steps" in str(spans[0].get_label())
+    x0, x1 = spans[0].get_x(), spans[0].get_x() + spans[0].get_width()
+    assert x0 == pytest.approx(base.t[160] - 0.005) and x1 == pytest.approx(base.t[166] + 0.005)
+    assert ax.get_ylim()[0] == 0.0
+    assert "ΔT = 10 ms" in ax.get_title() and "τ = 0 ms" in ax.get_title()
+    # The single-run figures shade the same span once, in grey.
+    for plot in (plotting.plot_joints, plotting.plot_limits, plotting.plot_tool_pose):
+        f = plot(base)
+        labels = [str(p.get_label()) for a in f.axes for p in a.patches]
+        assert labels.count("marker lost (7 steps, robot held still)") == len(f.axes)
+
+
+def _sweep(values: dict[str, float], lost: set[str] = frozenset()) -> list[dict[str, object]]:
+    out: list[dict[str, object]] = []
+    for ctrl, base in values.items():
+        for pts in (1, 3):
+            for dt in (0.005, 0.01, 0.1, 1.0):
+                err = base + pts + (40.0 / (dt * 1e3) if ctrl.startswith("pinv") else 0.0)
+                out.append(
+                    {
+                        "sequence": "medium",
+                        "points": pts,
+                        "dt": dt,
+                        "controller": ctrl,
+                        "max_error_px": err,
+                        "lost_steps": 3 if (ctrl in lost and dt == 0.005) else 0,
+                    }
+                )
+    return out
+
+
+def test_error_vs_dt_dedupes_coinciding_backends() -> None:
+    recs = _sweep({"pinv-scale": 20.0, "qp-daqp": 20.0, "qp-proxqp": 20.0, "qp-osqp": 20.0}, lost={"pinv-scale"})
+    for r in recs:  # OSQP: the same within its tolerance
+        if r["controller"] == "qp-osqp":
+            r["max_error_px"] = float(r["max_error_px"]) + 1e-4  # type: ignore[arg-type]
+    assert plotting.coinciding_controllers(recs) == [["pinv-scale"], ["qp-daqp", "qp-proxqp", "qp-osqp"]]
+    assert plotting.coinciding_controllers(recs, tol=1e-6) == [["pinv-scale"], ["qp-daqp", "qp-proxqp"], ["qp-osqp"]]
+    fig = plotting.plot_error_vs_dt(recs)
+    assert_units(fig)
+    series = {p.series for p in plotting.figure_data(fig)}
+    assert series == {
+        "pinv-scale, 1 pt",
+        "pinv-scale, 3 pt",
+        "pinv-scale, 1 pt: marker lost",
+        "pinv-scale, 3 pt: marker lost",
+        "qp-daqp = qp-proxqp = qp-osqp, 1 pt",
+        "qp-daqp = qp-proxqp = qp-osqp, 3 pt",
+    }
+    (legend,) = fig.legends
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert texts == [
+        "pinv-scale",
+        "qp-daqp = qp-proxqp = qp-osqp (coincide)",
+        "1 point",
+        "3 points",
+        "marker lost in that run",
+    ]
+    # Lost runs are crosses at their own value, not at zero.
+    lost = [p for p in plotting.figure_data(fig) if p.series.endswith("marker lost")]
+    assert [p.x for p in lost] == [5.0, 5.0] and min(p.y for p in lost) > 20.0
+    # A controller that differs on one run is its own group.
+    recs[-1]["max_error_px"] = 99.0
+    assert len(plotting.coinciding_controllers(recs)) == 3
+
+
+def test_error_vs_dt_small_range_is_linear_and_plain(traces: dict[str, Trace]) -> None:
+    # The slow sequence's maximum over all steps is its start jump: 51.889-51.890 px on every run.
+    recs = [
+        {"sequence": "slow", "points": p, "dt": dt, "controller": c, "max_error_px": 51.8893 + 3e-4 * (p == 3)}
+        for c in ("pinv-scale", "qp-daqp")
+        for p in (1, 3)
+        for dt in (0.005, 0.05, 1.0)
+    ]
+    recs += [{**r, "sequence": "fast", "max_error_px": 60.0 if r["dt"] > 0.01 else 400.0} for r in recs]
+    fig = plotting.plot_error_vs_dt(recs)
+    slow, fast = fig.axes
+    assert slow.get_yscale() == "linear" and slow.get_ylim()[0] == 0.0
+    assert fast.get_yscale() == "log"
+    texts = _tick_texts(fig)
+    assert texts and not any("e" in t for t in texts), texts
+    assert len(set(_tick_texts_of(slow))) == len(_tick_texts_of(slow))  # no repeated tick labels
+    assert plotting.plot_error_vs_dt(recs, logy=True).axes[0].get_yscale() == "log"
+    assert plotting.plot_error_vs_dt(recs, logy=False).axes[1].get_yscale() == "linear"
+    with pytest.raises(RangeError):
+        plotting.plot_error_vs_dt(recs, logy="sometimes")  # type: ignore[arg-type]
+
+
+def _tick_texts_of(ax: object) -> list[str]:
+    return [t.get_text() for t in ax.yaxis.get_majorticklabels() if t.get_text()]  # type: ignore[attr-defined]
+
+
+def test_log_ticks_share_one_plain_format() -> None:
+    times = {"a": np.geomspace(5.0, 2e5, 400).tolist(), "b": np.geomspace(0.05, 30.0, 50).tolist()}
+    fig = plotting.plot_solve_times(times)
+    texts = _tick_texts(fig)
+    assert not any("e" in t or "^" in t for t in texts), texts
+    parsed = [float(t.replace("\u2009", "").replace("−", "-")) for t in texts]
+    assert 10_000 in parsed and 100_000 in parsed and 0.1 in parsed
+    assert "10\u2009000" in texts
+    assert "[µs]" in fig.axes[0].get_title()
+
+
+def test_tool_pose_marks_gimbal_lock(traces: dict[str, Trace]) -> None:
+    import dataclasses
+
+    tr = traces["qp"]
+    pose = tr.tool_pose.copy()
+    # From step 20 on: the other RPY branch (roll + π, −π − pitch, yaw + π) of the same rotation.
+    pose[20:, 3] += np.pi
+    pose[20:, 4] = -np.pi - pose[20:, 4]
+    pose[20:, 5] += np.pi
+    pose[:, 3:] = (pose[:, 3:] + np.pi) % (2 * np.pi) - np.pi
+    switched = dataclasses.replace(tr, tool_pose=pose)
+    assert plotting.rpy_branch_switches(tr.tool_pose).size == 0
+    assert plotting.rpy_branch_switches(pose).tolist() == [20]
+    with pytest.raises(ShapeError):
+        plotting.rpy_branch_switches(pose[:, :3])
+    fig = plotting.plot_tool_pose(switched)
+    ax_r = fig.axes[1]
+    marks = [ln for ln in ax_r.get_lines() if ln.get_label() == "_gimbal_lock"]
+    assert len(marks) == 1 and marks[0].get_xdata()[0] == pytest.approx(0.5 * (tr.t[19] + tr.t[20]))
+    assert any("gimbal lock" in t.get_text() for t in ax_r.get_legend().get_texts())
+    assert any("π/2" in t.get_text() for t in ax_r.texts)
+    # The reference line is not data: the CSV keeps its wide layout.
+    assert {p.series for p in plotting.figure_data(fig)} == {"x", "y", "z", "roll", "pitch", "yaw"}
+    assert "[m]" in fig.axes[0].get_title() and "[rad]" in ax_r.get_title()
+    assert not any("gimbal" in t.get_text() for t in plotting.plot_tool_pose(tr).axes[1].get_legend().get_texts())
+
+
+def test_image_paths_of_a_lost_run(lost_runs: dict[str, Trace], tmp_path: Path) -> None:
+    camera = pa10_camera()
+    fig = plotting.plot_image_paths(
+        list(lost_runs.values()),
+        width=camera.width,
+        height=camera.height,
+        labels=["baseline", "QP"],
+        path=tmp_path / "paths.png",
+    )
+    assert_png(tmp_path / "paths.png")
+    assert_units(fig)
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert {"image border", "baseline", "QP", "target", "start", "last pixel before a loss"} <= set(texts)
+    assert "ΔT = 10 ms" in fig.axes[0].get_title()
+
+
+def test_plot_detection_draws_the_order(tmp_path: Path) -> None:
+    cv2 = pytest.importorskip("cv2")
+    from qpservo.vision import detect_marker1
+
+    photo = Path(__file__).parent / "data" / "photos" / "marker_color" / "marker_color_01.png"
+    image = cv2.imread(str(photo))
+    detection = detect_marker1(image)
+    fig = plotting.plot_detection(image, detection, path=tmp_path / "detection.png")
+    assert (tmp_path / "detection.png").read_bytes()[:8] == PNG_MAGIC
+    assert_units(fig)
+    (ax,) = fig.axes
+    assert [t.get_text() for t in ax.texts] == ["1", "2", "3", "4"]
+    data = plotting.figure_data(fig)
+    centres = np.array([(p.x, p.y) for p in data if p.series == "centres"])
+    assert np.allclose(centres, detection.centres)
+    assert len([p for p in ax.patches if p.get_label() != "_ellipse"]) == 1  # one legend entry for 4 ellipses
+    grey = plotting.plot_detection(image[:, :, 1], detection.centres)
+    assert [t.get_text() for t in grey.axes[0].texts] == ["1", "2", "3", "4"]
+    with pytest.raises(ShapeError):
+        plotting.plot_detection(image[:, :, :2], detection)
+    with pytest.raises(ShapeError):
+        plotting.plot_detection(image, np.zeros((4, 3)))
