@@ -508,23 +508,27 @@ def _distance_text(r: Result) -> str:
 
 
 def visp_table(results: Sequence[Result]) -> str:
-    """The ViSP cases as a Markdown table."""
-    head = (
-        "| case | controller | ‖e‖ at 150 | pose error at 150 [mm, °] | steps to ‖e‖ < 1e-4 "
-        "| final ‖e‖ | final pose error [mm, °] | distance to object [m] |\n"
-        "|---|---|---|---|---|---|---|---|\n"
+    """The ViSP cases as two Markdown tables of at most 7 columns: after ViSP's 150 iterations, and at the end."""
+    at_150 = (
+        "After ViSP's 150 iterations:\n\n"
+        "| case | controller | ‖e‖ at 150 | pose error at 150 [mm, °] | steps to ‖e‖ < 1e-4 |\n"
+        "|---|---|---|---|---|\n"
     )
-    rows = []
+    at_end = (
+        "At the end of the run:\n\n"
+        "| case | controller | final ‖e‖ | final pose error [mm, °] | distance to object [m] |\n"
+        "|---|---|---|---|---|\n"
+    )
+    rows_150, rows_end = [], []
     for r in results:
         if r.case.family != "visp":
             continue
         e150, t150, r150 = r.at(r.case.published_steps or 0)
         ef, tf, rf = r.at(r.errors.shape[0] - 1)
-        rows.append(
-            f"| {r.case.name.removeprefix('visp-')} | {r.controller} | {_num(e150)} | {_num(1e3 * t150)}, {_num(r150)} "
-            f"| {_steps_text(r)} | {_num(ef)} | {_num(1e3 * tf)}, {_num(rf)} | {_distance_text(r)} |"
-        )
-    return head + "\n".join(rows) + "\n"
+        key = f"| {r.case.name.removeprefix('visp-')} | {r.controller} |"
+        rows_150.append(f"{key} {_num(e150)} | {_num(1e3 * t150)}, {_num(r150)} | {_steps_text(r)} |")
+        rows_end.append(f"{key} {_num(ef)} | {_num(1e3 * tf)}, {_num(rf)} | {_distance_text(r)} |")
+    return at_150 + "\n".join(rows_150) + "\n\n" + at_end + "\n".join(rows_end) + "\n"
 
 
 def rvc_table(results: Sequence[Result]) -> str:

@@ -56,6 +56,40 @@ def run(sequence: str, dt: float, controller: str, tau: float | str, *, max_step
     return trace, float(np.median(source.detection_times))
 
 
+def markdown_tables(rows: list[dict[str, Any]]) -> str:
+    """The results as two Markdown tables of at most 7 columns (no horizontal scroll on the site).
+
+    Parameters
+    ----------
+    rows
+        One dict a run, with the keys of ``table.csv``.
+
+    Returns
+    -------
+    str
+        The tracking table (errors, lost steps), a blank line, then the limits-and-timing table.
+    """
+
+    def label(r: dict[str, Any]) -> str:
+        return f"| {r['sequence']}, {float(r['dt_ms']):g} ms, τ {r['tau']} | {r['controller']} |"
+
+    track = ["| run | controller | max error [px] | RMS error [px] | lost steps |", "|---|---|---:|---:|---:|"]
+    track += [
+        f"{label(r)} {float(r['max_error_px']):.2f} | {float(r['rms_error_px']):.2f} | {r['lost_steps']} |"
+        for r in rows
+    ]
+    cost = [
+        "| run | controller | vel. viol. | pos. viol. | τ median [ms] | detection median [ms] |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    cost += [
+        f"{label(r)} {r['velocity_violations']} | {r['position_violations']} | "
+        f"{float(r['tau_median_ms']):.2f} | {float(r['detection_median_ms']):.2f} |"
+        for r in rows
+    ]
+    return "\n".join(track) + "\n\n" + "\n".join(cost)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.vision_loop", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=None, help="write table.md, table.csv and figures here")
@@ -85,18 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
                 traces.setdefault((sequence, dt, tau), []).append(trace)
                 print(f"{sequence} {dt * 1000:g} ms τ={tau} {controller}: done", file=sys.stderr)
-    head = (
-        "| sequence | ΔT [ms] | τ | controller | max error [px] | RMS error [px] | lost | vel. viol. | "
-        "pos. viol. | τ median [ms] | detection median [ms] |"
-    )
-    lines = [head, "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(
-            f"| {r['sequence']} | {r['dt_ms']:g} | {r['tau']} | {r['controller']} | {r['max_error_px']:.2f} | "
-            f"{r['rms_error_px']:.2f} | {r['lost_steps']} | {r['velocity_violations']} | {r['position_violations']} | "
-            f"{r['tau_median_ms']:.2f} | {r['detection_median_ms']:.2f} |"
-        )
-    table = "\n".join(lines)
+    table = markdown_tables(rows)
     print(table)
     if args.out is not None:
         out: Path = args.out

@@ -33,5 +33,5 @@ def test_vision_benchmark_quick(tmp_path: Path) -> None:
 def test_vision_loop_quick(tmp_path: Path) -> None:
     assert vision_loop.main(["--quick", "--out", str(tmp_path)]) == 0
     table = (tmp_path / "table.md").read_text()
-    assert table.count("| qp-daqp |") == 12
+    assert table.count("| qp-daqp |") == 24  # two tables: tracking, then limits and timing
     assert (tmp_path / "error_fast_35ms_tau-25ms.png").stat().st_size > 0
