@@ -8,12 +8,13 @@ scaled down as a whole when it breaks a velocity limit. The QP is :class:`~qpser
 compute time τ = 0, the projected (exact) marker points as measurement. Written to DIR:
 
 * ``joints_<seq>_3pt_1000ms_<controller>.png`` and ``tool_pose_...``: trajectories at ΔT = 1 s;
-* ``error_vs_dt.png`` (max error over all steps) and ``error_vs_dt_after_start.png`` (step 0, the
-  marker's jump from its starting pose to the first line of the file, left out), from a sweep over
-  ΔT = 1000…50 ms in 50 ms steps and 20…5 ms in 1 ms steps, 1 and 3 points, three sequences;
-  ``sweep.csv`` holds every run's summary;
+* ``error_vs_dt.png`` (max error after step 0: the tracking) and ``error_vs_dt_all_steps.png``
+  (max error over all steps, dominated by step 0, the marker's jump from its starting pose to the
+  first line of the file), from a sweep over ΔT = 1000…50 ms in 50 ms steps and 20…5 ms in 1 ms
+  steps, 1 and 3 points, three sequences; ``sweep.csv`` holds every run's summary;
 * ``limits_medium_3pt_10ms_<controller>.png``: joint positions and velocities scaled to their
-  limits where the baseline saturates, and ``error_medium_3pt_10ms.png`` (error over time there);
+  limits where the baseline saturates, ``error_medium_3pt_10ms.png`` (error over time there) and
+  ``image_paths_medium_3pt_10ms.png`` (the points' paths in the image, baseline and QP);
 * ``error_<seq>_3pt.png``: error over time at the report's periods (50 and 35 ms; 100 ms on fast);
 * ``prediction_slow_1pt_gain<λ>.png``: the simulated error against :mod:`qpservo.analysis`;
 * a CSV next to every PNG with the plotted data, and ``summary.md``.
@@ -219,13 +220,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     records = sweep(dts, args.workers)
     _write_records(records, out / "sweep.csv")
     written.append(out / "sweep.csv")
-    _save(plotting.plot_error_vs_dt(records, key="max_error_px"), out, "error_vs_dt", written)
     fig = plotting.plot_error_vs_dt(
         records,
         key="max_error_after_start_px",
-        title="Maximum pixel error after step 0 against the control period",
+        title="Tracking: maximum pixel error after step 0 [px] against the control period ΔT [ms]",
     )
-    _save(fig, out, "error_vs_dt_after_start", written)
+    _save(fig, out, "error_vs_dt", written)
+    fig = plotting.plot_error_vs_dt(
+        records,
+        key="max_error_px",
+        title="Maximum pixel error over all steps [px] against ΔT [ms]: step 0's start jump dominates slow and medium",
+    )
+    _save(fig, out, "error_vs_dt_all_steps", written)
     print(f"sweep: {len(records)} runs in {time.perf_counter() - t0:.1f} s ({args.workers} workers)", flush=True)
 
     # Where the baseline saturates: limits and error over time.
@@ -242,9 +248,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     fig = plotting.plot_error(
         list(sat.values()),
         labels=list(CONTROLLERS.values()),
-        title=f"Pixel error, {seq}, {pts} points, ΔT = {dt_ms} ms",
+        title=f"Pixel error [px], {seq}, {pts} points, ΔT = {dt_ms} ms, τ = {TAU * 1e3:g} ms",
     )
     _save(fig, out, f"error_{seq}_{pts}pt_{dt_ms}ms", written)
+    _, camera = pa10_models()
+    fig = plotting.plot_image_paths(
+        list(sat.values()),
+        width=camera.width,
+        height=camera.height,
+        labels=list(CONTROLLERS.values()),
+        title=f"Image-plane paths [px], {seq}, {pts} points, ΔT = {dt_ms} ms",
+    )
+    _save(fig, out, f"image_paths_{seq}_{pts}pt_{dt_ms}ms", written)
 
     # Error over time at the report's periods.
     for seq, periods in REPORT_ERROR_DT_MS.items():
@@ -252,7 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         fig = plotting.plot_error(
             [tr for _, _, tr in runs],
             labels=[f"{CONTROLLERS[c]}, ΔT = {d} ms" for d, c, _ in runs],
-            title=f"Pixel error over time, {seq}, 3 points",
+            title=f"Pixel error [px] over time, {seq}, 3 points, τ = {TAU * 1e3:g} ms",
         )
         _save(fig, out, f"error_{seq}_3pt", written)
 
