@@ -378,7 +378,7 @@ def animate_run(
     0.35 m, the marker plate and the tracked points.
 
     The static parts of a frame (axes, ticks, labels) are drawn once; each frame redraws only
-    what moves, so a 167-step run of two rows takes about 10 s.
+    what moves: a 167-step run of two rows takes about 15 s (10 s of CPU time).
 
     Parameters
     ----------
