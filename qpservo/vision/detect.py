@@ -30,13 +30,36 @@ Method
    and the ellipse with the same area moments as that contour is taken: its
    centre is reported.  For an ellipse this equals a least-squares ellipse
    fit to the edge, and it is cheaper.
-4. **Consistency checks**: every contour is an ellipse (RMS edge distance
-   ≤ max(0.6 px, 4 % of the radius); area over that of its moment ellipse
-   ≥ 0.95, which is 1 for an ellipse and 0.955 for a square), the four radii
-   agree within a factor 2, the centres form a convex quadrilateral whose
-   mean side is 2-4.5 radii (2.97 on the print), and the order is
-   unambiguous: exactly one blue circle's line from the red one separates the
-   other two, each by at least 15 % of that diagonal.
+4. **Consistency checks**: every contour is an ellipse, and the four make
+   one view of the marker:
+
+   * the edge's RMS distance from its ellipse is at most 0.8 px (clean edges
+     0.22-0.57 px; heavy JPEG up to 0.84 px);
+   * the edge distance averaged along the contour over 0.35 radii (at least 5
+     pixels) stays within 1.2 px everywhere: the ±0.5 px quantisation of a pixel
+     contour averages out, the bite or bump of an occluder does not (clean
+     edges ≤ 0.81 px, heavy JPEG up to 1.9 px; the covered circles the old
+     checks passed ≥ 2.2 px);
+   * arc coverage: at least 80 % of the ellipse's perimeter has the averaged
+     edge within 0.5 px of it (clean edges ≥ 96 %, heavy JPEG ≥ 74 %; the
+     covered circles the old checks passed ≤ 67 %);
+   * the contour's area over that of its moment ellipse is ≥ 0.98 (1 for an
+     ellipse, 0.955 for a square);
+   * the plane homography through the four centres (texture circle centres to
+     image ellipse centres, the perspective bias iterated out) predicts each
+     circle's image ellipse; its semi-axes must match the measured ones within
+     2 px + 10 %: a foreign disc over one circle breaks it (blur, exposure
+     and JPEG move the four measured edges by up to 1.9 px against it);
+   * the four radii agree within a factor 2, the centres form a convex
+     quadrilateral whose mean side is 2-4.5 radii (2.97 on the print), and the
+     order is unambiguous: exactly one blue circle's line from the red one
+     separates the other two, each by at least 15 % of that diagonal.
+
+   The edge thresholds come from ``python -m benchmarks.vision --damaged``
+   and the runs behind it (see docs/vision.md): on rendered frames with one
+   circle 2-30 % covered by grey, white, plate-coloured or black patches, no
+   detection is more than 1.5 px off, while clean, blurred, noisy, dark and
+   bright frames are found as before.
 
 Order: red, then clockwise in the image (u right, v down): for the printed
 face this is printed top-left, top-right, bottom-right, bottom-left.
@@ -49,6 +72,7 @@ to remove it).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -61,6 +85,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._validation import FloatArray
 from ..errors import MarkerNotFound, ShapeError
+from .marker import marker1_geometry
 
 __all__ = ["Detection", "MarkerTracker", "detect_marker1", "refit_marker1"]
 
@@ -79,8 +104,15 @@ _COLOUR_DOMINANCE = 4.0  # ... and this many times more pixels than the other ci
 _MAX_RADIUS_RATIO = 2.0  # largest / smallest circle radius
 _SIDE_RADIUS_RANGE = (2.0, 4.5)  # side of the centre quadrilateral / mean radius (print: 2.97)
 _MIN_SEPARATION = 0.15  # distance of a corner from the opposite diagonal / diagonal length
-_MAX_FIT_RMS = (0.6, 0.04)  # contour-to-ellipse RMS ≤ max(0.6 px, 0.04 · radius)
-_FILL_RANGE = (0.95, 1.01)  # contour area / area of its moment ellipse (≤ 1; 1 for an ellipse, 0.955 for a square)
+# Edge checks (see the module docstring for the figures they were set from)
+_MAX_FIT_RMS = 0.8  # contour-to-ellipse RMS [px]
+_FILL_RANGE = (0.98, 1.01)  # contour area / area of its moment ellipse (1 for an ellipse, 0.955 for a square)
+_SMOOTHING = 0.35  # the edge deviation is averaged over this many radii of contour (at least 5 edge pixels)
+_MAX_EDGE_DEVIATION = 1.2  # largest smoothed distance of the edge from its ellipse [px]
+_ARC_TOL = 0.5  # an arc of the ellipse is supported where the smoothed edge lies this close to it [px]
+_MIN_ARC_COVERAGE = 0.8  # fraction of the ellipse's perimeter that must be supported
+# The four ellipses against the plane homography through their centres: semi-axis mismatch allowed [px]
+_MAX_AXIS_MISMATCH = (2.0, 0.1)  # 2 px + 10 % of the predicted semi-axis
 _EDGE_INSET = 0.45  # the traced boundary-pixel centres lie this far inside the edge [px]
 
 
@@ -102,12 +134,20 @@ class Detection:
     fit_rms
         ``(4,)`` RMS distance of the traced edge pixels from the ellipse [px]:
         about 0.25-0.45 px for a clean edge (it includes the ±0.5 px
-        quantisation of a pixel contour); above max(0.6 px, 4 % of the
-        radius) the circle is rejected.
+        quantisation of a pixel contour); above 0.8 px the circle is rejected.
     fill_ratio
         ``(4,)`` area of the traced contour over that of the ellipse with its
         second moments: 1 for an ellipse, less for any other shape (0.955 for a
-        square); below 0.95 the circle is rejected.
+        square); below 0.98 the circle is rejected.
+    edge_deviation
+        ``(4,)`` largest distance of the edge from the ellipse once averaged
+        along the contour over 0.35 radii (at least 5 pixels) [px]: about
+        0.2-0.8 px for a clean edge; above 1.2 px the circle is rejected
+        (something covers or touches it).
+    arc_coverage
+        ``(4,)`` fraction of the ellipse's perimeter along which the averaged
+        edge lies within 0.5 px of it: 1 for a clean edge; below 0.8 the
+        circle is rejected.
     elapsed
         Wall-clock time of the detection [s].
     roi
@@ -119,6 +159,8 @@ class Detection:
     angles: FloatArray
     fit_rms: FloatArray
     fill_ratio: FloatArray
+    edge_deviation: FloatArray
+    arc_coverage: FloatArray
     elapsed: float
     roi: tuple[int, int, int, int]
 
@@ -203,6 +245,8 @@ class _Circle:
     rms: float
     fill: float
     colour: str
+    deviation: float
+    coverage: float
 
 
 def _holes(small: NDArray[np.uint8], min_area: float) -> tuple[list[_Hole], int]:
@@ -336,6 +380,43 @@ def _refine(image: NDArray[np.uint8], hole: _Hole, factor: int, ox: int, oy: int
     return _fit(image, window, seed, hole.colour, min_contrast)
 
 
+def _edge_support(dist: FloatArray, angle: FloatArray, a1: float, a2: float) -> tuple[float, float]:
+    """Largest smoothed edge deviation [px] and the fraction of the ellipse's perimeter the edge supports.
+
+    Parameters
+    ----------
+    dist
+        ``(N,)`` signed distances of the traced edge pixels from the ellipse [px], in contour order.
+    angle
+        ``(N,)`` their parametric angles on the ellipse [rad].
+    a1, a2
+        Semi-axes of the ellipse [px].
+
+    Returns
+    -------
+    deviation
+        Largest absolute value of ``dist`` averaged along the contour over ``_SMOOTHING`` radii
+        (at least 5 pixels) [px]: the ±0.5 px quantisation of a pixel contour averages out, a bite
+        or a bump by an occluder does not.
+    coverage
+        Perimeter fraction of the angular bins (about 3 px of arc each) that hold an edge pixel whose
+        smoothed distance is at most ``_ARC_TOL``.
+    """
+    n = dist.size
+    w = min(n, max(5, int(_SMOOTHING * math.sqrt(a1 * a2)) | 1))
+    half = w // 2
+    ext = np.concatenate((dist[n - half :], dist, dist[: w - half - 1]))
+    csum = np.concatenate(([0.0], np.cumsum(ext)))
+    smooth = np.abs(csum[w:] - csum[:-w]) / w
+    nb = int(min(72, max(12, math.pi * (a1 + a2) / 3.0)))
+    bins = np.minimum(((angle + math.pi) * (nb / (2.0 * math.pi))).astype(np.intp), nb - 1)
+    supported = np.zeros(nb, dtype=bool)
+    supported[bins[smooth <= _ARC_TOL]] = True
+    mid = (np.arange(nb) + 0.5) * (2.0 * math.pi / nb) - math.pi
+    arc = np.hypot(a1 * np.sin(mid), a2 * np.cos(mid))
+    return float(smooth.max()), float(arc[supported].sum() / arc.sum())
+
+
 def _fit(
     image: NDArray[np.uint8],
     window: tuple[int, int, int, int],
@@ -399,11 +480,17 @@ def _fit(
     rho = np.sqrt(p * p + q * q)
     dist = (1.0 - 1.0 / np.maximum(rho, 1e-12)) * np.sqrt(dx * dx + dy * dy)
     rms = float(np.sqrt(np.mean(dist * dist)))
+    deviation, coverage = _edge_support(dist, np.arctan2(q, p), a1, a2)
     major = (th + 0.5 * math.pi) % math.pi - 0.5 * math.pi
-    radius = math.sqrt(a1 * a2)
-    if rms > max(_MAX_FIT_RMS[0], _MAX_FIT_RMS[1] * radius) or not _FILL_RANGE[0] <= fill <= _FILL_RANGE[1]:
+    if (
+        rms > _MAX_FIT_RMS
+        or deviation > _MAX_EDGE_DEVIATION
+        or coverage < _MIN_ARC_COVERAGE
+        or not _FILL_RANGE[0] <= fill <= _FILL_RANGE[1]
+    ):
         raise MarkerNotFound(
-            f"{name()} is not an ellipse (edge RMS {rms:.2f} px, area ratio {fill:.3f}); partly covered or merged?"
+            f"{name()} is not an ellipse (edge RMS {rms:.2f} px, largest deviation {deviation:.2f} px,"
+            f" arc coverage {coverage:.0%}, area ratio {fill:.3f}); partly covered or merged?"
         )
     if check_colours:
         # without the coarse search's plate check: the circle must have its colour, the rest be plate green
@@ -417,7 +504,7 @@ def _fit(
             raise MarkerNotFound(f"{name()}: the traced blob is {core} on {plate}, not {colour} on green")
     # the traced pixel centres lie about 0.45 px inside the 50 % edge (measured on rendered discs)
     axes = (a1 + _EDGE_INSET, a2 + _EDGE_INSET)
-    return _Circle((cx + X0, cy + Y0), axes, major, rms, fill, colour)
+    return _Circle((cx + X0, cy + Y0), axes, major, rms, fill, colour, deviation, coverage)
 
 
 def _cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
@@ -455,7 +542,77 @@ def _order(circles: list[_Circle]) -> list[_Circle]:
     if not _SIDE_RADIUS_RANGE[0] <= ratio <= _SIDE_RADIUS_RANGE[1]:
         lo, hi = _SIDE_RADIUS_RANGE
         raise MarkerNotFound(f"circle spacing {side:.1f} px is {ratio:.2f} radii, expected {lo}-{hi}")
+    _check_plane(ordered)
     return ordered
+
+
+@functools.lru_cache(maxsize=1)
+def _texture_circles() -> tuple[NDArray[np.float32], FloatArray]:
+    """The texture's circle centres ``(4, 2)`` [texture px] and their conics ``(4, 3, 3)``."""
+    geo = marker1_geometry()
+    c0, r0 = geo.texture_centres[:, 0], geo.texture_centres[:, 1]
+    Q = np.zeros((4, 3, 3))
+    Q[:, 0, 0] = Q[:, 1, 1] = 1.0
+    Q[:, 0, 2] = Q[:, 2, 0] = -c0
+    Q[:, 1, 2] = Q[:, 2, 1] = -r0
+    Q[:, 2, 2] = c0 * c0 + r0 * r0 - geo.texture_radii**2
+    return geo.texture_centres.astype(np.float32), Q
+
+
+def _circle_images(target: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The images of the marker's circles by the homography that maps their centres onto ``target`` (4, 2) [px].
+
+    Returns
+    -------
+    centres
+        ``(4, 2)`` centres of the image ellipses [px].
+    axes
+        ``(4, 2)`` their semi-axes, major first [px]; NaN where an image is not an ellipse.
+    """
+    texture, Q = _texture_circles()
+    Hi = cv2.getPerspectiveTransform(target.astype(np.float32), texture)  # image -> texture
+    out = []
+    for (a, b, g), (_, d, h), (_, _, f) in (Hi.T @ Q @ Hi).tolist():
+        det = a * d - b * b
+        if det == 0.0:
+            raise np.linalg.LinAlgError("singular conic")
+        x, y = (b * h - d * g) / det, (b * g - a * h) / det
+        level = -(f + g * x + h * y)
+        major = minor = math.nan
+        if det > 0.0 and level * a > 0.0:  # an ellipse: a real, bounded conic
+            half = 0.5 * (a + d) / level
+            root = math.sqrt(max(half * half - det / (level * level), 0.0))
+            major, minor = 1.0 / math.sqrt(half - root), 1.0 / math.sqrt(half + root)
+        out.append((x, y, major, minor))
+    arr = np.array(out)
+    return arr[:, :2], arr[:, 2:]
+
+
+def _check_plane(ordered: list[_Circle]) -> None:
+    """The four ellipses must be one view of the marker's four equal circles on a plane.
+
+    The plane homography from the texture's circles to the image is fixed by the four ellipse
+    centres (the perspective bias is iterated out); it predicts each circle's image ellipse, whose
+    semi-axes must match the measured ones within ``_MAX_AXIS_MISMATCH``.
+    """
+    measured = np.array([c.centre for c in ordered])
+    target = measured.copy()
+    try:
+        for _ in range(2):
+            centres, axes = _circle_images(target)
+            target += measured - centres
+        _, axes = _circle_images(target)
+    except (np.linalg.LinAlgError, cv2.error):
+        raise MarkerNotFound("the four circles are not a view of the marker's plane (degenerate homography)") from None
+    found = np.array([c.axes for c in ordered])
+    excess = np.abs(found - axes) - (_MAX_AXIS_MISMATCH[0] + _MAX_AXIS_MISMATCH[1] * axes)
+    excess[~np.isfinite(excess)] = np.inf
+    if excess.max() > 0.0:
+        k = int(excess.max(axis=1).argmax())
+        raise MarkerNotFound(
+            f"circle {k} (red first, then clockwise) has semi-axes {found[k, 0]:.1f}, {found[k, 1]:.1f} px where the"
+            f" plane through the four centres puts {axes[k, 0]:.1f}, {axes[k, 1]:.1f} px: not one view of the marker"
+        )
 
 
 def detect_marker1(
@@ -527,10 +684,12 @@ def _detection(ordered: list[_Circle], t0: float, roi: tuple[int, int, int, int]
         angles=np.array([c.angle for c in ordered]),
         fit_rms=np.array([c.rms for c in ordered]),
         fill_ratio=np.array([c.fill for c in ordered]),
+        edge_deviation=np.array([c.deviation for c in ordered]),
+        arc_coverage=np.array([c.coverage for c in ordered]),
         elapsed=time.perf_counter() - t0,
         roi=roi,
     )
-    for arr in (det.centres, det.axes, det.angles, det.fit_rms, det.fill_ratio):
+    for arr in (det.centres, det.axes, det.angles, det.fit_rms, det.fill_ratio, det.edge_deviation, det.arc_coverage):
         arr.setflags(write=False)
     return det
 
