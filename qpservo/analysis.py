@@ -274,8 +274,9 @@ def loop_poles(gain: float, dt: float, *, tau: float = 0.0) -> ComplexArray:
 
     Returns
     -------
-    ndarray of complex, shape (1,) for ``tau = 0``, else (2,)
-        Poles sorted by decreasing modulus; the loop is stable iff all ``|z| < 1``.
+    poles : ndarray of complex, shape (1,) or (2,)
+        Poles sorted by decreasing modulus, one for ``tau = 0`` and two otherwise; the loop is stable
+        iff all ``|z| < 1``.
     """
     import control
 
@@ -421,8 +422,8 @@ def steady_state_error(
 
     Returns
     -------
-    ndarray, same shape as ``image_speed``
-        ``e_ss`` [px]; NaN everywhere if the loop is not asymptotically stable
+    e_ss : ndarray, shaped like image_speed
+        The steady-state error [px]; NaN everywhere if the loop is not asymptotically stable
         (``λ >= λ_max(τ/ΔT)``), which has no steady state.
     """
     lam = _check_gain(gain)

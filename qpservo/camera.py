@@ -108,6 +108,7 @@ class Camera:
         Returns
         -------
         Camera
+            ``fx = fy = (height / 2) / tan(fov_y / 2)`` [px], the principal point at the image centre.
         """
         fov = _real(fov_y_deg, "fov_y_deg", "deg")
         if not 0.0 < fov < 180.0:
@@ -127,6 +128,7 @@ class Camera:
         Returns
         -------
         Camera
+            ``fx = fy = 1``, ``cx = cy = 0``, ``width = height = None``.
         """
         return cls(fx=1.0, fy=1.0, cx=0.0, cy=0.0, width=None, height=None)
 
@@ -150,10 +152,10 @@ class Camera:
 
         Returns
         -------
-        pixels
-            ``(N, 2)`` array [px].
-        depths
-            ``(N,)`` array [m], the z coordinates.
+        pixels : ndarray, shape (N, 2)
+            ``(u, v)`` of each point [px].
+        depths : ndarray, shape (N,)
+            The points' z coordinates [m].
 
         Raises
         ------
@@ -185,7 +187,8 @@ class Camera:
 
         Returns
         -------
-        ``(N,)`` bool array (every finite pixel, for a camera without a border).
+        inside : ndarray of bool, shape (N,)
+            True where the pixel is inside (every finite pixel, for a camera without a border).
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]", finite=False)
         finite = np.asarray(np.isfinite(uv).all(axis=1))
@@ -215,7 +218,8 @@ class Camera:
 
         Returns
         -------
-        ``(N,)`` bool array.
+        visible : ndarray of bool, shape (N,)
+            True where the point is in front of the camera and projects inside the image.
         """
         p = as_float_array(points, "points", (None, 3), units="[m]")
         z = p[:, 2]
@@ -239,8 +243,9 @@ class Camera:
 
         Returns
         -------
-        ``(2N, 6)`` array; the first three columns in [px/m], the last three in [px/rad]. Rows
-        alternate u, v for each point.
+        L : ndarray, shape (2N, 6)
+            Rows ``u1, v1, u2, v2, ...``; the first three columns (linear velocity) in [px/m], the
+            last three (angular velocity) in [px/rad].
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]")
         n = uv.shape[0]
@@ -275,7 +280,8 @@ def point_interaction(fx: float, fy: float, cx: float, cy: float, uv: FloatArray
 
     Returns
     -------
-    ``(2N, 6)`` array [px/m, px/rad].
+    L : ndarray, shape (2N, 6)
+        Rows ``u1, v1, u2, v2, ...``; columns in [px/m] (linear), then [px/rad] (angular).
     """
     n = uv.shape[0]
     if n > 16:

@@ -43,10 +43,10 @@ def marker_to_camera(camera_pose: FloatArray, marker_pose: FloatArray) -> tuple[
 
     Returns
     -------
-    R
-        ``(3, 3)`` camera-from-Marker rotation.
-    t
-        ``(3,)`` the Marker origin in the optical frame [m].
+    R : ndarray, shape (3, 3)
+        Camera-from-Marker rotation.
+    t : ndarray, shape (3,)
+        The Marker origin in the optical frame [m].
     """
     Rc = camera_pose[:3, :3]
     R = Rc.T @ marker_pose[:3, :3]
@@ -66,7 +66,8 @@ def marker_points_in_camera(camera_pose: FloatArray, marker_pose: FloatArray, po
 
     Returns
     -------
-    ``(N, 3)`` points in the optical frame [m].
+    points : ndarray, shape (N, 3)
+        The points in the camera's optical frame [m].
     """
     R, t = marker_to_camera(camera_pose, marker_pose)
     return points @ R.T + t
@@ -109,8 +110,23 @@ class MeasurementSource(Protocol):
     """Gives the tracked points' pixels for a camera pose and a marker pose."""
 
     def measure(self, camera_pose: FloatArray, marker_pose: FloatArray, points: FloatArray) -> Measurement:
-        """Measure ``points`` ``(N, 3)`` [m, Marker frame] on the marker at ``marker_pose`` (4, 4)
-        as seen from ``camera_pose`` (4, 4, world-from-optical-frame)."""
+        """Measure the marker's points as the camera sees them.
+
+        Parameters
+        ----------
+        camera_pose
+            ``(4, 4)`` world-from-optical-frame pose [m].
+        marker_pose
+            ``(4, 4)`` world-from-Marker pose [m].
+        points
+            ``(N, 3)`` tracked points in the Marker frame [m].
+
+        Returns
+        -------
+        Measurement
+            The pixels ``(N, 2)`` [px] (None, or NaN rows, for points not found), with the depths,
+            the time spent and the reason for a miss.
+        """
         ...
 
     def reset(self) -> None:

@@ -242,6 +242,7 @@ class Robot:
         Returns
         -------
         Robot
+            The arm, with its own Pinocchio model and data.
 
         Raises
         ------
@@ -339,7 +340,8 @@ class Robot:
 
         Returns
         -------
-        ``(nq,)`` float64 array (``q`` itself if it already is one).
+        q : ndarray, shape (nq,)
+            The configuration as a float64 array [rad] (``q`` itself if it already is one).
 
         Raises
         ------
@@ -382,6 +384,7 @@ class Robot:
         Returns
         -------
         bool
+            True if every coordinate is within ``[q_min − tol, q_max + tol]``.
         """
         qa = self.check_q(q)
         return bool(((qa >= self.q_min - tol) & (qa <= self.q_max + tol)).all())
@@ -400,7 +403,8 @@ class Robot:
 
         Returns
         -------
-        ``(nq,)`` float64 array.
+        q : ndarray, shape (nq,)
+            The configuration as a float64 array [rad].
 
         Raises
         ------
@@ -432,7 +436,8 @@ class Robot:
 
         Returns
         -------
-        ``(nq,)`` array [rad].
+        q : ndarray, shape (nq,)
+            The configuration reached [rad].
         """
         qa = self.check_q(q)
         d = vector_fast(dq, "dq", self._n, units="[rad]")
@@ -448,7 +453,8 @@ class Robot:
 
         Returns
         -------
-        ``(n,)`` array [rad]: ``integrate(q0, difference(q0, q1)) == q1``.
+        dq : ndarray, shape (n,)
+            The motion [rad]: ``integrate(q0, difference(q0, q1)) == q1``.
         """
         if self._simple:
             return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
@@ -466,7 +472,8 @@ class Robot:
 
         Returns
         -------
-        ``(4, 4)`` world-from-frame transform [m].
+        T : ndarray, shape (4, 4)
+            World-from-frame homogeneous transform [m].
         """
         qa = self.check_q(q)
         if not isinstance(frame, str) or not self.model.existFrame(frame):
@@ -485,7 +492,8 @@ class Robot:
 
         Returns
         -------
-        ``(4, 4)`` world-from-tool transform [m].
+        T : ndarray, shape (4, 4)
+            World-from-tool homogeneous transform [m].
         """
         qa = self.check_q(q)
         pin.forwardKinematics(self.model, self.data, qa)
@@ -501,7 +509,8 @@ class Robot:
 
         Returns
         -------
-        ``(4, 4)`` world-from-camera transform [m].
+        T : ndarray, shape (4, 4)
+            World-from-camera (optical frame) homogeneous transform [m].
         """
         qa = self.check_q(q)
         pin.forwardKinematics(self.model, self.data, qa)
@@ -517,9 +526,10 @@ class Robot:
 
         Returns
         -------
-        ``(6, n)`` array: the camera twist (v, ω) per unit motion, rows 0-2 the linear velocity of the
-        optical centre [m/rad], rows 3-5 the angular velocity [rad/rad], both in the optical frame's
-        axes (Pinocchio's ``LOCAL``).
+        J : ndarray, shape (6, n)
+            The camera twist (v, ω) per unit motion: rows 0-2 the linear velocity of the optical
+            centre [m/rad], rows 3-5 the angular velocity [rad/rad], both in the optical frame's axes
+            (Pinocchio's ``LOCAL``).
         """
         return self.camera_jacobian_unchecked(self.check_q(q))
 
@@ -533,7 +543,8 @@ class Robot:
 
         Returns
         -------
-        ``(6, n)`` array, as `camera_jacobian`.
+        J : ndarray, shape (6, n)
+            The camera Jacobian, as `camera_jacobian` returns it [m/rad, rad/rad].
         """
         return pin.computeFrameJacobian(self.model, self.data, q, self._fid, pin.LOCAL)
 

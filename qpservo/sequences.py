@@ -33,22 +33,60 @@ SEQUENCE_NAMES = ("slow", "medium", "fast")
 
 
 def rpy_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
-    """RobWork's RPY: ``Rz(roll) · Ry(pitch) · Rx(yaw)`` (angles [rad]), a ``(3, 3)`` rotation.
+    """RobWork's RPY: ``Rz(roll) · Ry(pitch) · Rx(yaw)``, a ``(3, 3)`` rotation.
 
     RobWork names the angle about z first; URDF and Pinocchio write the same matrix as
     ``rpy = (yaw, pitch, roll)``.
+
+    Parameters
+    ----------
+    roll
+        Angle about z [rad], applied last.
+    pitch
+        Angle about y [rad].
+    yaw
+        Angle about x [rad], applied first.
+
+    Returns
+    -------
+    R : ndarray, shape (3, 3)
+        The rotation matrix.
     """
     return np.array(pin.rpy.rpyToMatrix(float(yaw), float(pitch), float(roll)))
 
 
 def rpy_from_rotation(R: ArrayLike) -> FloatArray:
-    """RobWork ``(roll, pitch, yaw)`` [rad] of a rotation, the inverse of `rpy_matrix`."""
+    """RobWork ``(roll, pitch, yaw)`` of a rotation, the inverse of `rpy_matrix`.
+
+    Parameters
+    ----------
+    R
+        ``(3, 3)`` rotation matrix.
+
+    Returns
+    -------
+    rpy : ndarray, shape (3,)
+        ``(roll, pitch, yaw)`` [rad], with ``rpy_matrix(*rpy) == R``; pitch in ``[−π/2, π/2]``.
+    """
     r, p, y = pin.rpy.matrixToRpy(np.asarray(R, dtype=float))
     return np.array([y, p, r])
 
 
 def pose_from_xyz_rpy(xyz: ArrayLike, rpy: ArrayLike) -> FloatArray:
-    """``(4, 4)`` pose from a position [m] and RobWork RPY [rad]."""
+    """A homogeneous pose from a position and RobWork RPY angles (a line of a motion file).
+
+    Parameters
+    ----------
+    xyz
+        ``(3,)`` position [m].
+    rpy
+        ``(3,)`` RobWork ``(roll, pitch, yaw)`` [rad] (see `rpy_matrix`).
+
+    Returns
+    -------
+    T : ndarray, shape (4, 4)
+        The pose [m], rotation ``rpy_matrix(*rpy)`` and translation ``xyz``.
+    """
     T = np.eye(4)
     a = as_float_array(rpy, "rpy", (3,), units="[rad]")
     T[:3, :3] = rpy_matrix(*a)
@@ -95,6 +133,11 @@ def load_sequence(sequence: str | PathLike[str]) -> FloatArray:
     sequence
         ``"slow"`` (501 poses), ``"medium"`` (167) or ``"fast"`` (50), or the path of a motion file.
 
+    Returns
+    -------
+    poses : ndarray, shape (K, 4, 4)
+        World-from-Marker homogeneous transforms [m], one per line (one per control period).
+
     Raises
     ------
     SequenceFormatError
@@ -132,6 +175,11 @@ def marker_points(points: int | ArrayLike) -> FloatArray:
     points
         ``1`` (the origin), ``3`` (origin, (0.1, 0, 0), (0, 0.1, 0): the 2016 task), ``4`` (the four
         Marker1 circle centres, ±52.5 mm, in the detector's order), or any ``(N, 3)`` array.
+
+    Returns
+    -------
+    points : ndarray, shape (N, 3)
+        The points in the Marker frame [m] (a copy).
     """
     if isinstance(points, (int, np.integer)) and not isinstance(points, bool):
         if int(points) not in _POINT_SETS:

@@ -35,12 +35,29 @@ __all__ = [
 
 Depth = float | Literal["true"]
 Interaction = Literal["current", "desired", "mean"]
+"""Which interaction matrix ``L`` the task uses: at the current pixels, at the target, or their mean."""
 INTERACTIONS = ("current", "desired", "mean")
 """The interaction-matrix choices (as ViSP's ``vpServo`` CURRENT, DESIRED, MEAN)."""
 
 
 def check_interaction(interaction: str) -> Interaction:
-    """An interaction choice, checked: ``"current"``, ``"desired"`` or ``"mean"``."""
+    """An interaction choice, checked: ``"current"``, ``"desired"`` or ``"mean"``.
+
+    Parameters
+    ----------
+    interaction
+        The choice, as a user passed it.
+
+    Returns
+    -------
+    Interaction
+        ``interaction`` itself, once checked.
+
+    Raises
+    ------
+    RangeError
+        If it is none of `INTERACTIONS`.
+    """
     if interaction not in INTERACTIONS:
         raise RangeError(f"interaction: expected one of {INTERACTIONS}, got {interaction!r}")
     return interaction  # type: ignore[return-value]
@@ -75,7 +92,8 @@ def task_matrix(
 
     Returns
     -------
-    ``(2N, n)`` array [px/rad].
+    Z : ndarray, shape (2N, n)
+        The image Jacobian [px/rad], rows ``u1, v1, u2, v2, ...``.
     """
     if interaction == "desired":
         assert desired is not None
@@ -122,7 +140,8 @@ class ImageTask:
 
         Returns
         -------
-        ``(2N,)`` array ``target − pixels`` [px], stacked u, v per point.
+        dU : ndarray, shape (2N,)
+            ``target − pixels`` [px], stacked ``u1, v1, u2, v2, ...``.
         """
         t = as_float_array(target, "target", self.pixels.shape, units="[px]")
         return (t - self.pixels).reshape(-1)
@@ -140,7 +159,8 @@ def points_in_camera(camera_pose: ArrayLike, points_world: ArrayLike) -> FloatAr
 
     Returns
     -------
-    ``(N, 3)`` points in the optical frame [m].
+    points : ndarray, shape (N, 3)
+        The points in the camera's optical frame [m].
     """
     T = as_float_array(camera_pose, "camera_pose", (4, 4), units="[m]")
     P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
@@ -202,6 +222,8 @@ def image_task(
     Returns
     -------
     ImageTask
+        ``Z`` (2N, n) [px/rad], the points' ``pixels`` (N, 2) [px] and the ``depths`` (N,) [m] used in
+        ``L``.
 
     Raises
     ------
@@ -240,6 +262,7 @@ def task_from_pixels(
     Returns
     -------
     ImageTask
+        ``Z`` (2N, n) [px/rad], the measured ``pixels`` (N, 2) [px] and the ``depths`` (N,) [m].
     """
     J = as_float_array(camera_jacobian, "camera_jacobian", (6, None))
     uv = as_float_array(pixels, "pixels", (None, 2), units="[px]")
@@ -268,12 +291,27 @@ def report_image_jacobian(
     This function exists to check qpservo's conventions against the report's (see tests and
     ``docs/theory.md``): its ``Z`` equals `image_task`'s with the u rows negated.
 
+    Parameters
+    ----------
+    robot
+        The robot; it must have the frame ``sim_frame``.
+    camera
+        The camera intrinsics, with ``fx == fy`` (the report has one focal length).
+    q
+        ``(nq,)`` configuration [rad].
+    points_world
+        ``(N, 3)`` tracked points in the world [m].
+    depth
+        The fixed depth of the report's image Jacobian [m], > 0.
+    sim_frame
+        Name of the RobWork CameraSim frame in the model (z backward).
+
     Returns
     -------
-    Z
-        ``(2N, n)`` [px/rad] in the report's convention.
-    pixels
-        ``(N, 2)`` the report's ``(u, v)`` [px], relative to the principal point.
+    Z : ndarray, shape (2N, n)
+        The image Jacobian [px/rad] in the report's convention.
+    pixels : ndarray, shape (N, 2)
+        The report's ``(u, v)`` [px], relative to the principal point.
     """
     import pinocchio as pin
 

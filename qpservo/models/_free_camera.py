@@ -50,8 +50,9 @@ def pose_configuration(T: ArrayLike) -> FloatArray:
 
     Returns
     -------
-    ``(7,)`` array: position ``(x, y, z)`` [m] then the unit quaternion ``(qx, qy, qz, qw)``
-    (Pinocchio's ``SE3ToXYZQUAT``, the free-flyer joint's coordinates).
+    q : ndarray, shape (7,)
+        Position ``(x, y, z)`` [m] then the unit quaternion ``(qx, qy, qz, qw)``: Pinocchio's
+        ``SE3ToXYZQUAT``, the free-flyer joint's coordinates.
 
     Raises
     ------

@@ -153,6 +153,7 @@ def panda_camera() -> Camera:
     Returns
     -------
     Camera
+        640 × 480 px, 42° vertical field of view (``fx = fy ≈ 625`` px), principal point at the centre.
     """
     return Camera.from_fov(42.0, 640, 480)
 
@@ -169,7 +170,8 @@ def panda_marker_poses() -> FloatArray:
 
     Returns
     -------
-    ``(250, 4, 4)`` world-from-Marker poses [m].
+    poses : ndarray, shape (250, 4, 4)
+        World-from-Marker homogeneous transforms [m], one per control period.
     """
     resource = files("qpservo") / "data" / "motions" / PANDA_MOTION_FILE
     with as_file(resource) as path:
