@@ -3,15 +3,25 @@ site_description: Constrained image-based visual servoing of robot manipulators 
 repo_name: qpservo
 docs_dir: docs
 strict: true
+# The generated results (benchmark summaries, tables) are not pages of their own: the pages that show
+# them include them with pymdownx.snippets, which reads them from disk.
 exclude_docs: |
   /make_figures.py
-not_in_nav: |
-  /figures/seed/summary.md
-  /figures/cases/results.md
-  /results/
+  /hooks/
+  /results/**/*.md
+  /figures/**/*.md
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+hooks:
+  - docs/hooks/offline_assets.py
 
 theme:
   name: material
+  # no Google Fonts: the site renders behind a firewall (system fonts, maths from assets/mathjax)
+  font: false
   features:
     - content.code.copy
     - navigation.sections
@@ -25,15 +35,37 @@ theme:
 nav:
   - Home: index.md
   - Tutorial: tutorial.md
+  - Your robot, your camera: your-robot.md
+  - Tuning and results: tuning.md
   - Theory: theory.md
   - Constraints: constraints.md
   - Standard cases: cases.md
-  - API reference: api.md
   - Analysis: analysis.md
   - Vision: vision.md
-  # Add when the page lands (mkdocs --strict fails on a nav entry whose file is missing):
+  # Add docs/reliability.md and docs/tracking.md when they land
+  # (mkdocs --strict fails on a nav entry whose file is missing):
   - Benchmarks: benchmarks.md
   - Reproducing 2016: reproducing-2016.md
+  - API reference:
+      - Overview: api.md
+      - qpservo.camera: api/camera.md
+      - qpservo.robot: api/robot.md
+      - qpservo.models: api/models.md
+      - qpservo.task: api/task.md
+      - qpservo.bounds: api/bounds.md
+      - qpservo.limits: api/limits.md
+      - qpservo.terms: api/terms.md
+      - qpservo.solvers: api/solvers.md
+      - qpservo.controller: api/controller.md
+      - qpservo.sequences: api/sequences.md
+      - qpservo.measurement: api/measurement.md
+      - qpservo.sim: api/sim.md
+      - qpservo.trace: api/trace.md
+      - qpservo.plotting: api/plotting.md
+      - qpservo.animation: api/animation.md
+      - qpservo.analysis: api/analysis.md
+      - qpservo.vision: api/vision.md
+      - qpservo.errors: api/errors.md
 
 plugins:
   - search
@@ -52,10 +84,12 @@ plugins:
             members_order: source
             merge_init_into_class: true
             separate_signature: true
+            line_length: 100
             show_signature_annotations: true
             signature_crossrefs: true
             filters: ["!^_"]
-            heading_level: 2
+            # one page per module: the module is the page's title, its members the sections
+            heading_level: 1
 
 markdown_extensions:
   - admonition
@@ -74,5 +108,9 @@ markdown_extensions:
   - pymdownx.arithmatex:
       generic: true
 
+extra_css:
+  - stylesheets/extra.css
+
 extra_javascript:
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - javascripts/mathjax.js
+  - assets/mathjax/tex-chtml-full.js
