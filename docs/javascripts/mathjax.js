@@ -1,5 +1,8 @@
 // MathJax 3 for pymdownx.arithmatex (generic mode): typeset only the spans and divs arithmatex marks.
 // The script itself is served from the site (assets/mathjax/, copied by docs/hooks/offline_assets.py).
+// The site does not use Material's instant navigation, so MathJax typesets each page once, on load;
+// with navigation.instant, re-typeset on Material's document$ (but not on its first emission, which
+// races MathJax's own first typeset and leaves the formulas without their glyphs).
 window.MathJax = {
   tex: {
     inlineMath: [["\\(", "\\)"]],
@@ -14,15 +17,3 @@ window.MathJax = {
     menuOptions: { settings: { explorer: false, assistiveMml: true } },
   },
 };
-
-// Material's instant navigation replaces the page without reloading: typeset again.
-if (typeof document$ !== "undefined") {
-  document$.subscribe(() => {
-    if (window.MathJax && MathJax.typesetPromise) {
-      MathJax.startup.output.clearCache();
-      MathJax.typesetClear();
-      MathJax.texReset();
-      MathJax.typesetPromise();
-    }
-  });
-}
