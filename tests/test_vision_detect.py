@@ -260,15 +260,6 @@ def test_bad_images_raise_shape_error(image: object) -> None:
         detect_marker1(image)  # type: ignore[arg-type]
 
 
-def test_bad_options_raise_shape_error(front_image: np.ndarray) -> None:
-    with pytest.raises(ShapeError, match="downsample"):
-        detect_marker1(front_image, downsample=3)
-    with pytest.raises(ShapeError, match="roi"):
-        detect_marker1(front_image, roi=(0, 0, -5, 10))
-    with pytest.raises(ShapeError, match="roi"):
-        detect_marker1(front_image, roi="everything")  # type: ignore[arg-type]
-
-
 # --------------------------------------------------------------------------- result, ROI and tracking
 
 

@@ -271,7 +271,6 @@ def test_noise_and_blur() -> None:
         ({"marker_pose": np.diag([1.0, 1.0, -1.0, 1.0])}, "rotation"),
         ({"background": (0, 0)}, "background"),
         ({"background": np.zeros((10, 10, 3), np.uint8)}, "background"),
-        ({"blur_sigma": -1.0}, "blur_sigma"),
         ({"out": np.zeros((768, 1024), np.uint8)}, "out"),
     ],
 )

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from .._validation import FloatArray
 from ..errors import MarkerNotFound, RangeError, ShapeError
+from ._checks import whole
 from .marker import texture_to_marker
 
 __all__ = ["ARUCO_DICTIONARY", "ArucoDetection", "aruco_corners", "aruco_texture", "detect_aruco"]
@@ -33,6 +34,8 @@ _PLATE_PX = 250
 
 
 def _dictionary(name: str) -> cv2.aruco.Dictionary:
+    if not isinstance(name, str):
+        raise ShapeError(f"dictionary: expected an OpenCV ArUco dictionary name (a str), got {name!r}")
     code = getattr(cv2.aruco, name, None)
     if not isinstance(code, int) or not name.startswith("DICT_"):
         raise RangeError(
@@ -42,9 +45,7 @@ def _dictionary(name: str) -> cv2.aruco.Dictionary:
 
 
 def _check_side(side_px: int) -> int:
-    if int(side_px) != side_px or not 24 <= side_px <= 230:
-        raise RangeError(f"side_px: expected a whole number of texture pixels (mm) in [24, 230], got {side_px!r}")
-    return int(side_px)
+    return whole(side_px, "side_px", least=24, most=230, what="texture pixels (mm)")
 
 
 @lru_cache(maxsize=16)
@@ -70,9 +71,22 @@ def aruco_texture(marker_id: int = 0, *, dictionary: str = ARUCO_DICTIONARY, sid
     dictionary
         An OpenCV dictionary name (``"DICT_4X4_50"``, ...).
     side_px
-        The marker's side in texture pixels, i.e. millimetres on the plate (default 100 mm).
+        The marker's side in texture pixels, i.e. millimetres on the plate (default 100 mm), 24-230.
+
+    Returns
+    -------
+    ``(250, 250, 3)`` uint8 array, read-only.
+
+    Raises
+    ------
+    ShapeError
+        If ``marker_id`` or ``side_px`` is not a whole number, or ``dictionary`` not a str.
+    RangeError
+        If ``dictionary`` is not an OpenCV ArUco dictionary, ``marker_id`` not one of its ids, or
+        ``side_px`` outside 24-230.
     """
-    return _texture(int(marker_id), dictionary, _check_side(side_px))
+    _dictionary(dictionary)
+    return _texture(whole(marker_id, "marker_id", least=0), dictionary, _check_side(side_px))
 
 
 def aruco_corners(*, side_px: int = 100) -> FloatArray:
@@ -131,13 +145,31 @@ def detect_aruco(
     dictionary
         An OpenCV dictionary name.
 
+    Returns
+    -------
+    ArucoDetection
+        The ``(4, 2)`` corners [px] in OpenCV's order.
+
     Raises
     ------
     MarkerNotFound
         If no marker (of that id) is found, or several are and ``marker_id`` is None.
+    ShapeError
+        If ``image`` is not a uint8 ``(H, W, 3)`` or ``(H, W)`` array, ``marker_id`` not a whole number
+        or None, or ``dictionary`` not a str.
+    RangeError
+        If ``marker_id`` < 0 or ``dictionary`` is not an OpenCV ArUco dictionary.
     """
-    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim not in (2, 3):
+    if (
+        not isinstance(image, np.ndarray)
+        or image.dtype != np.uint8
+        or image.ndim not in (2, 3)
+        or (image.ndim == 3 and image.shape[2] != 3)
+    ):
         raise ShapeError(f"image: expected an (H, W, 3) or (H, W) uint8 array, got {getattr(image, 'shape', image)}")
+    if marker_id is not None:
+        marker_id = whole(marker_id, "marker_id", least=0)
+    _dictionary(dictionary)
     t0 = time.perf_counter()
     grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     corners, ids, _ = _detector(dictionary).detectMarkers(grey)

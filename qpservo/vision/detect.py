@@ -83,8 +83,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import FloatArray
-from ..errors import MarkerNotFound, ShapeError
+from .._validation import FloatArray, as_float_array
+from ..errors import MarkerNotFound, RangeError, ShapeError
+from ._checks import flag, real, whole
 from .marker import marker1_geometry
 
 __all__ = ["Detection", "MarkerTracker", "detect_marker1", "refit_marker1"]
@@ -198,12 +199,17 @@ def _check_image(image: object) -> NDArray[np.uint8]:
 
 
 def _check_roi(roi: Sequence[float], width: int, height: int) -> tuple[int, int, int, int]:
+    if isinstance(roi, (str, bytes)):
+        raise ShapeError(f"roi: expected (x, y, width, height) [px], got {roi!r}")
     try:
-        x, y, w, h = (float(v) for v in roi)
-    except (TypeError, ValueError) as exc:
-        raise ShapeError(f"roi: expected (x, y, width, height) [px], got {roi!r}") from exc
-    if not all(math.isfinite(v) for v in (x, y, w, h)) or w <= 0 or h <= 0:
-        raise ShapeError(f"roi: expected finite (x, y, width, height) with width, height > 0 [px], got {roi!r}")
+        values = list(roi)
+    except TypeError:
+        raise ShapeError(f"roi: expected (x, y, width, height) [px], got {roi!r}") from None
+    if len(values) != 4:
+        raise ShapeError(f"roi: expected (x, y, width, height) [px], got {roi!r}")
+    x, y, w, h = (real(v, "roi", units="px") for v in values)
+    if w <= 0 or h <= 0:
+        raise RangeError(f"roi: expected width and height > 0 px, got {roi!r}")
     x0 = max(math.floor(x), 0)
     y0 = max(math.floor(y), 0)
     x1 = min(math.ceil(x + w), width)
@@ -615,6 +621,16 @@ def _check_plane(ordered: list[_Circle]) -> None:
         )
 
 
+def _options(downsample: object, min_radius: object, min_contrast: object) -> tuple[int, float, float]:
+    """The checked ``downsample``, ``min_radius`` [px] and ``min_contrast`` [grey levels] of `detect_marker1`."""
+    f = whole(downsample, "downsample", what="the coarse search's shrink factor 1, 2 or 4")
+    if f not in (1, 2, 4):
+        raise RangeError(f"downsample: expected 1, 2 or 4, got {f}")
+    radius = real(min_radius, "min_radius", units="px", least=2.0)
+    contrast = real(min_contrast, "min_contrast", units="grey levels", least=0.0, most=255.0)
+    return f, radius, contrast
+
+
 def detect_marker1(
     image: NDArray[np.uint8],
     *,
@@ -654,17 +670,19 @@ def detect_marker1(
         If exactly one red and three blue circles on a green plate, in the
         marker's layout, are not found; the message says why.
     ShapeError
-        If ``image`` is not an ``(H, W, 3)`` uint8 array or an argument is malformed.
+        If ``image`` is not an ``(H, W, 3)`` uint8 array or an argument has the wrong type
+        (``min_radius="10"``, ``roi="all"``).
+    RangeError
+        If an option is out of range: ``downsample`` not 1, 2 or 4, ``min_radius`` < 2 px,
+        ``min_contrast`` outside 0-255, an empty ``roi``.
+    NonFiniteError
+        If a number is NaN or inf.
     """
     t0 = time.perf_counter()
     img = _check_image(image)
-    if downsample not in (1, 2, 4):
-        raise ShapeError(f"downsample: expected 1, 2 or 4, got {downsample!r}")
-    if not (math.isfinite(min_radius) and min_radius >= 2.0):
-        raise ShapeError(f"min_radius: expected a radius >= 2 px, got {min_radius!r}")
+    f, min_radius, min_contrast = _options(downsample, min_radius, min_contrast)
     H, W = img.shape[:2]
     x, y, w, h = (0, 0, W, H) if roi is None else _check_roi(roi, W, H)
-    f = downsample
     wc, hc = (w // f) * f, (h // f) * f
     small = _shrink(img[y : y + hc, x : x + wc], f)
     min_area = 0.5 * math.pi * (min_radius / f) ** 2
@@ -735,13 +753,21 @@ def refit_marker1(
     MarkerNotFound
         If a circle is not where it was expected (then search with
         `detect_marker1`).
+    ShapeError
+        If ``image``, ``centres`` or ``axes`` has the wrong shape, or an option the wrong type.
+    RangeError
+        If a semi-axis is not > 0, ``motion`` < 0 or ``min_contrast`` outside 0-255.
+    NonFiniteError
+        If ``centres`` or ``axes`` holds NaN or inf, or an option is NaN or inf.
     """
     t0 = time.perf_counter()
     img = _check_image(image)
-    uv = np.asarray(centres, dtype=np.float64)
-    ab = np.asarray(axes, dtype=np.float64)
-    if uv.shape != (4, 2) or ab.shape != (4, 2) or not (np.isfinite(uv).all() and np.isfinite(ab).all()):
-        raise ShapeError(f"centres, axes: expected finite (4, 2) arrays [px], got {uv.shape} and {ab.shape}")
+    uv = as_float_array(centres, "centres", (4, 2), units="[px]")
+    ab = as_float_array(axes, "axes", (4, 2), units="[px]")
+    if (ab <= 0.0).any():
+        raise RangeError(f"axes: expected semi-axes > 0 px, got {ab.tolist()}")
+    motion = real(motion, "motion", least=0.0)
+    min_contrast = real(min_contrast, "min_contrast", units="grey levels", least=0.0, most=255.0)
     circles = []
     boxes = []
     for k in range(4):
@@ -788,6 +814,12 @@ class MarkerTracker:
         The last successful detection, or None.
     refits, roi_hits, full_searches
         How many frames were found by each step.
+
+    Raises
+    ------
+    ShapeError, RangeError, NonFiniteError
+        If an option has the wrong type, is out of range (``margin`` <= 0, and as in
+        `detect_marker1`), or is NaN or inf.
     """
 
     def __init__(
@@ -799,13 +831,9 @@ class MarkerTracker:
         min_radius: float = 10.0,
         min_contrast: float = 10.0,
     ) -> None:
-        if not (math.isfinite(margin) and margin > 0.0):
-            raise ShapeError(f"margin: expected a positive fraction, got {margin!r}")
-        self.margin = float(margin)
-        self.refit = bool(refit)
-        self.downsample = downsample
-        self.min_radius = min_radius
-        self.min_contrast = min_contrast
+        self.margin = real(margin, "margin", above=0.0)
+        self.refit = flag(refit, "refit")
+        self.downsample, self.min_radius, self.min_contrast = _options(downsample, min_radius, min_contrast)
         self.last: Detection | None = None
         self._previous: Detection | None = None
         self.refits = 0

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 from .._validation import FloatArray, as_float_array
 from ..camera import Camera
 from ..errors import MarkerNotFound
+from ._checks import camera_with_image, whole
 from .marker import MARKER1_TEXTURE_OFFSET, marker1_geometry
 from .render import perspective_bias
 
@@ -86,10 +87,16 @@ def estimate_marker_pose(camera: Camera, centres: ArrayLike, *, iterations: int 
     ------
     MarkerNotFound
         If no pose explains the centres (for example a degenerate layout).
+    ShapeError
+        If ``camera`` is not a `Camera`, ``centres`` not ``(4, 2)`` or ``iterations`` not a whole number.
+    RangeError
+        If ``iterations`` < 0.
+    NonFiniteError
+        If ``centres`` holds NaN or inf.
     """
+    camera_with_image(camera, image=False)
     uv = as_float_array(centres, "centres", (4, 2), units="[px]")
-    if int(iterations) != iterations or iterations < 0:
-        raise ValueError(f"iterations: expected a whole number >= 0, got {iterations!r}")
+    iterations = whole(iterations, "iterations", least=0, what="bias-correction rounds")
     geo = marker1_geometry()
     # IPPE wants the plane z = 0: solve in the textured face's frame, then shift back to the Marker frame
     obj = geo.centres.copy()
@@ -100,7 +107,7 @@ def estimate_marker_pose(camera: Camera, centres: ArrayLike, *, iterations: int 
     corrected = uv.copy()
     bias = np.zeros((4, 2))
     T = _solve(camera, obj, corrected) @ inv_face
-    for _ in range(int(iterations)):
+    for _ in range(iterations):
         try:
             bias = perspective_bias(camera, _EYE4, T)
         except ValueError as exc:  # a circle behind the camera at this pose

@@ -41,9 +41,10 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import FloatArray, as_finite_float, as_float_array
+from .._validation import FloatArray, as_float_array
 from ..camera import Camera
-from ..errors import DepthError, ShapeError
+from ..errors import DepthError, RangeError, ShapeError
+from ._checks import camera_with_image, real, whole
 from .marker import (
     MARKER1_TEXTURE_OFFSET,
     marker1_geometry,
@@ -130,6 +131,7 @@ def marker_homography(camera: Camera, camera_pose: ArrayLike, marker_pose: Array
     (homogeneous) of texture pixel ``(c, r)``.  Valid only where the textured
     face is in front of the camera.
     """
+    camera_with_image(camera, image=False)
     return _homography(camera, camera_from_marker(camera_pose, marker_pose))
 
 
@@ -145,6 +147,7 @@ def projected_circle_centres(camera: Camera, camera_pose: ArrayLike, marker_pose
     DepthError
         If a centre is not in front of the camera.
     """
+    camera_with_image(camera, image=False)
     Tcm = camera_from_marker(camera_pose, marker_pose)
     pts = marker1_geometry().centres @ Tcm[:3, :3].T + Tcm[:3, 3]
     return camera.project(pts)[0]
@@ -167,6 +170,7 @@ def projected_ellipse_centres(camera: Camera, camera_pose: ArrayLike, marker_pos
         If a circle is not entirely in front of the camera (its image is then
         not an ellipse).
     """
+    camera_with_image(camera, image=False)
     Tcm = camera_from_marker(camera_pose, marker_pose)
     geo = marker1_geometry()
     pts = geo.centres @ Tcm[:3, :3].T + Tcm[:3, 3]
@@ -214,26 +218,50 @@ def _clip_near(points: FloatArray, near: float) -> FloatArray:
     return np.array(out) if out else np.empty((0, 3))
 
 
+def check_background(camera: Camera, background: object) -> Background:
+    """``background`` checked for `render_view` with ``camera`` (internal).
+
+    Returns
+    -------
+    A ``(B, G, R)`` tuple of ints, or the ``(height, width, 3)`` uint8 image itself.
+
+    Raises
+    ------
+    ShapeError
+        If it is neither a colour of three numbers nor a uint8 image of the camera's size.
+    RangeError
+        If a colour value is outside 0..255.
+    """
+    h, w = camera.height, camera.width
+    if isinstance(background, np.ndarray) and background.ndim == 3:
+        if background.dtype != np.uint8 or background.shape != (h, w, 3):
+            got = f"{background.dtype} {background.shape}"
+            raise ShapeError(f"background: expected a uint8 BGR image of shape ({h}, {w}, 3), got {got}")
+        return background
+    try:
+        values = list(background)  # type: ignore[call-overload]
+    except TypeError:
+        values = []
+    if len(values) != 3:
+        raise ShapeError(f"background: expected a (B, G, R) colour or a ({h}, {w}, 3) uint8 image, got {background!r}")
+    colour = tuple(whole(c, "background", what="a colour value 0..255") for c in values)
+    if not all(0 <= c <= 255 for c in colour):
+        raise RangeError(f"background: expected a (B, G, R) colour with values in 0..255, got {background!r}")
+    return colour  # type: ignore[return-value]
+
+
 def _fill_background(camera: Camera, background: Background, out: NDArray[np.uint8] | None) -> NDArray[np.uint8]:
-    """Return ``out`` (or a new image) filled with the background."""
+    """Return ``out`` (or a new image) filled with the (checked) background."""
     h, w = camera.height, camera.width
     if out is not None and (
         not isinstance(out, np.ndarray) or out.dtype != np.uint8 or out.shape != (h, w, 3) or not out.flags.writeable
     ):
         raise ShapeError(f"out: expected a writeable uint8 array of shape ({h}, {w}, 3)")
     if isinstance(background, np.ndarray):
-        if background.dtype != np.uint8 or background.shape != (h, w, 3):
-            got = f"{background.dtype} {background.shape}"
-            raise ShapeError(f"background: expected a uint8 BGR image of shape ({h}, {w}, 3), got {got}")
         src = background
     else:
-        try:
-            colour = tuple(int(c) for c in background)
-        except (TypeError, ValueError) as exc:
-            raise ShapeError(f"background: expected a (B, G, R) colour or a ({h}, {w}, 3) uint8 image") from exc
-        if len(colour) != 3 or not all(0 <= c <= 255 for c in colour):
-            raise ShapeError(f"background: expected a (B, G, R) colour with values in 0..255, got {background!r}")
-        src = _plain_background(h, w, colour)
+        assert h is not None and w is not None
+        src = _plain_background(h, w, tuple(int(c) for c in background))
     if out is None:
         return src.copy()
     if not np.shares_memory(out, src):
@@ -309,18 +337,20 @@ def render_view(
     would cost far more than a frame): every pixel of a frame has independent noise, but
     two frames' noise fields are shifted copies of one another.
     """
+    camera_with_image(camera)
     Tcm = camera_from_marker(camera_pose, marker_pose)
-    sigma = as_finite_float(blur_sigma, "blur_sigma", units="px")
-    noise = as_finite_float(noise_std, "noise_std", units="grey levels")
-    if sigma < 0.0 or noise < 0.0:
-        raise ShapeError(f"blur_sigma, noise_std: expected values >= 0, got {sigma}, {noise}")
+    sigma = real(blur_sigma, "blur_sigma", units="px", least=0.0)
+    noise = real(noise_std, "noise_std", units="grey levels", least=0.0)
+    bg = check_background(camera, background)
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        whole(rng, "rng", least=0, what="a numpy Generator or a seed")
     if texture is not None and (
         not isinstance(texture, np.ndarray) or texture.dtype != np.uint8 or texture.shape != (250, 250, 3)
     ):
         raise ShapeError(
             f"texture: expected a (250, 250, 3) uint8 BGR image, got {getattr(texture, 'shape', type(texture))}"
         )
-    image = _fill_background(camera, background, out)
+    image = _fill_background(camera, bg, out)
     _draw_plate(camera, Tcm, image, marker1_texture() if texture is None else texture)
     if sigma > 0.0:
         cv2.GaussianBlur(image, (0, 0), sigma, dst=image, sigmaY=sigma, borderType=cv2.BORDER_REPLICATE)
