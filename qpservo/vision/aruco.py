@@ -27,8 +27,8 @@ from .marker import texture_to_marker
 
 __all__ = ["ARUCO_DICTIONARY", "ArucoDetection", "aruco_corners", "aruco_texture", "detect_aruco"]
 
-#: The default dictionary: 4×4 bits, 50 markers.
 ARUCO_DICTIONARY = "DICT_4X4_50"
+"""The default OpenCV ArUco dictionary: 4×4 bits, 50 markers."""
 
 _PLATE_PX = 250
 
@@ -75,7 +75,8 @@ def aruco_texture(marker_id: int = 0, *, dictionary: str = ARUCO_DICTIONARY, sid
 
     Returns
     -------
-    ``(250, 250, 3)`` uint8 array, read-only.
+    ndarray
+        ``(250, 250, 3)`` uint8 BGR texture, read-only.
 
     Raises
     ------
@@ -90,10 +91,28 @@ def aruco_texture(marker_id: int = 0, *, dictionary: str = ARUCO_DICTIONARY, sid
 
 
 def aruco_corners(*, side_px: int = 100) -> FloatArray:
-    """The marker's four outer corners in the Marker frame [m], ``(4, 3)``, in OpenCV's order.
+    """The marker's four outer corners in the Marker frame, in OpenCV's order.
 
     The corners are the outer edges of the marker's black border (texture coordinates at pixel
     edges, ``start - 0.5`` and ``start + side - 0.5``).
+
+    Parameters
+    ----------
+    side_px
+        The marker's side in texture pixels (mm), 24-230, as given to `aruco_texture`.
+
+    Returns
+    -------
+    ndarray
+        ``(4, 3)`` corners [m] in the Marker frame: the marker image's top-left, top-right,
+        bottom-right, bottom-left.
+
+    Raises
+    ------
+    ShapeError
+        If ``side_px`` is not a whole number.
+    RangeError
+        If it is outside 24-230.
     """
     side = _check_side(side_px)
     start = (_PLATE_PX - side) // 2

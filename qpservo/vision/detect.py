@@ -176,7 +176,13 @@ class Detection:
         return float(self.fit_rms.max())
 
     def bounding_box(self) -> tuple[float, float, float, float]:
-        """``(u_min, v_min, u_max, v_max)`` [px] around the four ellipses."""
+        """The box around the four ellipses.
+
+        Returns
+        -------
+        tuple of float
+            ``(u_min, v_min, u_max, v_max)`` [px].
+        """
         r = self.axes[:, 0]
         lo = (self.centres - r[:, None]).min(axis=0)
         hi = (self.centres + r[:, None]).max(axis=0)
@@ -846,7 +852,13 @@ class MarkerTracker:
         self._previous = None
 
     def predicted_centres(self) -> FloatArray | None:
-        """``(4, 2)`` centres [px] expected in the next frame, or None without a previous detection."""
+        """Where the circles are expected in the next frame (constant image velocity).
+
+        Returns
+        -------
+        ndarray or None
+            ``(4, 2)`` centres [px], or None without a previous detection.
+        """
         if self.last is None:
             return None
         if self._previous is None:
@@ -854,7 +866,13 @@ class MarkerTracker:
         return 2.0 * self.last.centres - self._previous.centres
 
     def search_region(self) -> tuple[int, int, int, int] | None:
-        """``(x, y, width, height)`` [px] to search in step (2), or None without a previous detection."""
+        """The region searched in step (2).
+
+        Returns
+        -------
+        tuple of int or None
+            ``(x, y, width, height)`` [px], or None without a previous detection.
+        """
         if self.last is None:
             return None
         u0, v0, u1, v1 = self.last.bounding_box()

@@ -57,7 +57,8 @@ def marker1_texture() -> NDArray[np.uint8]:
 
     Returns
     -------
-    ``(250, 250, 3)`` uint8 array, BGR, read-only.  Row 0 is the printed top.
+    ndarray
+        ``(250, 250, 3)`` uint8 array, BGR, read-only.  Row 0 is the printed top.
     """
     data = (resources.files("qpservo") / "data/markers/Marker1.ppm").read_bytes()
     decoded = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
@@ -81,7 +82,8 @@ def texture_to_marker(pixels: ArrayLike) -> FloatArray:
 
     Returns
     -------
-    ``(N, 3)`` array [m] in the Marker frame (``z = 0.0051``).
+    ndarray
+        ``(N, 3)`` points [m] in the Marker frame (``z = 0.0051``).
     """
     cr = as_float_array(pixels, "pixels", (None, 2), units="[texture px]")
     out = np.empty((cr.shape[0], 3))
@@ -179,10 +181,11 @@ def marker1_circle_centres() -> FloatArray:
 
     Returns
     -------
-    ``(4, 3)`` array [m]: red (printed top-left), printed top-right,
-    bottom-right, bottom-left; ``z = 0.0051`` (the textured face).  Measured
-    from the texture file by `marker1_geometry`; about
-    ``(±0.0529, ∓0.0529, 0.0051)`` around a centre 1.6 mm off the plate centre.
+    ndarray
+        ``(4, 3)`` centres [m]: red (printed top-left), printed top-right,
+        bottom-right, bottom-left; ``z = 0.0051`` (the textured face).  Measured
+        from the texture file by `marker1_geometry`; about
+        ``(±0.0529, ∓0.0529, 0.0051)`` around a centre 1.6 mm off the plate centre.
     """
     return marker1_geometry().centres.copy()
 
@@ -192,8 +195,9 @@ def marker1_plate_corners() -> FloatArray:
 
     Returns
     -------
-    ``(4, 3)`` array [m]: the printed top-left, top-right, bottom-right and
-    bottom-left corners (texture coordinates −0.5 and 249.5).
+    ndarray
+        ``(4, 3)`` corners [m]: the printed top-left, top-right, bottom-right and
+        bottom-left corners (texture coordinates −0.5 and 249.5).
     """
     lo, hi = -0.5, _TEXTURE_SIZE - 0.5
     return texture_to_marker([[lo, lo], [hi, lo], [hi, hi], [lo, hi]])

@@ -100,7 +100,15 @@ def camera_from_marker(camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatA
 
     Returns
     -------
-    ``(4, 4)`` camera-from-Marker [m].
+    ndarray
+        ``(4, 4)`` camera-from-Marker [m].
+
+    Raises
+    ------
+    ShapeError
+        If a pose is not a ``(4, 4)`` rigid transform.
+    NonFiniteError
+        If a pose holds NaN or inf.
     """
     Twc = _as_pose(camera_pose, "camera_pose")
     Twm = _as_pose(marker_pose, "marker_pose")
@@ -127,9 +135,10 @@ def marker_homography(camera: Camera, camera_pose: ArrayLike, marker_pose: Array
 
     Returns
     -------
-    ``(3, 3)`` array ``H``: ``H · (c, r, 1)`` is the image pixel ``(u, v)`` [px]
-    (homogeneous) of texture pixel ``(c, r)``.  Valid only where the textured
-    face is in front of the camera.
+    ndarray
+        ``(3, 3)`` ``H``: ``H · (c, r, 1)`` is the image pixel ``(u, v)`` [px]
+        (homogeneous) of texture pixel ``(c, r)``.  Valid only where the textured
+        face is in front of the camera.
     """
     camera_with_image(camera, image=False)
     return _homography(camera, camera_from_marker(camera_pose, marker_pose))
@@ -138,9 +147,17 @@ def marker_homography(camera: Camera, camera_pose: ArrayLike, marker_pose: Array
 def projected_circle_centres(camera: Camera, camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
     """Where the camera model projects the four circles' 3-D centres.
 
+    Parameters
+    ----------
+    camera
+        The camera model (`qpservo.camera.Camera`).
+    camera_pose, marker_pose
+        ``(4, 4)`` world-from-camera (optical frame) and world-from-Marker.
+
     Returns
     -------
-    ``(4, 2)`` array [px], detector order (red first, then clockwise as printed).
+    ndarray
+        ``(4, 2)`` pixels [px], detector order (red first, then clockwise as printed).
 
     Raises
     ------
@@ -160,9 +177,17 @@ def projected_ellipse_centres(camera: Camera, camera_pose: ArrayLike, marker_pos
     texture coordinates; its image is ``H⁻ᵀ Q H⁻¹`` and its centre solves the
     conic's linear part.  This is what an ellipse-fitting detector measures.
 
+    Parameters
+    ----------
+    camera
+        The camera model (`qpservo.camera.Camera`).
+    camera_pose, marker_pose
+        ``(4, 4)`` world-from-camera (optical frame) and world-from-Marker.
+
     Returns
     -------
-    ``(4, 2)`` array [px], detector order.
+    ndarray
+        ``(4, 2)`` ellipse centres [px], detector order.
 
     Raises
     ------
@@ -193,10 +218,23 @@ def projected_ellipse_centres(camera: Camera, camera_pose: ArrayLike, marker_pos
 def perspective_bias(camera: Camera, camera_pose: ArrayLike, marker_pose: ArrayLike) -> FloatArray:
     """Image-ellipse centre minus projected circle centre, for the four circles.
 
+    Parameters
+    ----------
+    camera
+        The camera model (`qpservo.camera.Camera`).
+    camera_pose, marker_pose
+        ``(4, 4)`` world-from-camera (optical frame) and world-from-Marker.
+
     Returns
     -------
-    ``(4, 2)`` array [px], detector order.  Subtract it from a detection to
-    estimate the projections of the 3-D centres.
+    ndarray
+        ``(4, 2)`` bias [px], detector order.  Subtract it from a detection to
+        estimate the projections of the 3-D centres.
+
+    Raises
+    ------
+    DepthError
+        If a circle is not entirely in front of the camera.
     """
     return projected_ellipse_centres(camera, camera_pose, marker_pose) - projected_circle_centres(
         camera, camera_pose, marker_pose
@@ -320,10 +358,22 @@ def render_view(
 
     Returns
     -------
-    ``(height, width, 3)`` uint8 BGR image (``out`` if given).  The plate's outline is
-    anti-aliased; a plate seen from behind, edge-on or entirely behind the
-    camera leaves the background; a plate partly behind the camera is clipped
-    at 1 cm depth.
+    ndarray
+        ``(height, width, 3)`` uint8 BGR image (``out`` if given).  The plate's outline is
+        anti-aliased; a plate seen from behind, edge-on or entirely behind the
+        camera leaves the background; a plate partly behind the camera is clipped
+        at 1 cm depth.
+
+    Raises
+    ------
+    ShapeError
+        If an argument has the wrong type or shape (a camera that is not a `Camera`, a
+        background that is neither a colour nor an image of the camera's size).
+    RangeError
+        If the camera has no image size, ``blur_sigma`` or ``noise_std`` is negative, a
+        background colour value is outside 0..255, or a seed is negative.
+    NonFiniteError
+        If a pose, ``blur_sigma`` or ``noise_std`` holds NaN or inf.
 
     Notes
     -----
