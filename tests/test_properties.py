@@ -1,0 +1,260 @@
+"""Property tests (hypothesis) of every entry point at small scale: the promises the fuzz campaign checks.
+
+- every solver (QP on every backend, the baselines) returns a finite step inside the box it promises,
+  for random Jacobians, errors, boxes, rows and terms; a status it documents;
+- bad arguments raise a typed qpservo error naming the argument;
+- ``ImageServo.step`` with random limits gives a finite step inside its bounds;
+- ``simulate`` with a damaged measurement and a faulty backend runs to the end without breaking a limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from benchmarks.fuzz_faults import FaultyBackend
+from benchmarks.fuzz_loop import FaultyMeasurement
+from benchmarks.fuzz_solvers import qp_backends
+from qpservo import (
+    QP,
+    AccelerationLimit,
+    Bounds,
+    DampedLeastSquares,
+    FieldOfView,
+    ImageServo,
+    JointDamper,
+    LinearInequality,
+    PositionLimit,
+    PseudoInverse,
+    QuadraticTerm,
+    StepStatus,
+    VelocityLimit,
+    pa10,
+    pa10_camera,
+    simulate,
+)
+from qpservo.bounds import intersect
+from qpservo.errors import BoundsError, NonFiniteError, QpservoError, ShapeError
+
+ROBOT = pa10()
+CAMERA = pa10_camera()
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+LOOP_SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+
+finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def problems(draw: st.DrawFn, *, rows: bool = True, terms: bool = True) -> dict:
+    """A step problem: Z (2N, n), dU, a box of mixed kinds, maybe rows and terms."""
+    n = draw(st.integers(1, 8))
+    m = 2 * draw(st.integers(1, 4))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    Z = rng.normal(size=(m, n)) * 10.0 ** draw(st.floats(0.0, 3.5))
+    if draw(st.booleans()):
+        Z[: m // 2] = 0.0  # zero rows
+    if n > 1 and draw(st.booleans()):
+        Z[:, -1] = Z[:, 0]  # rank-deficient
+    dU = rng.normal(size=m) * 10.0 ** draw(st.floats(-2.0, 4.0))
+    lb, ub = np.empty(n), np.empty(n)
+    for i in range(n):
+        kind = draw(st.sampled_from(["sym", "excl0", "fixed", "lower-inf", "upper-inf", "tiny"]))
+        v = 10.0 ** draw(st.floats(-4.0, -1.0))
+        lb[i], ub[i] = {
+            "sym": (-v, v),
+            "excl0": (v, 2.0 * v),
+            "fixed": (v / 3.0, v / 3.0),
+            "lower-inf": (-math.inf, v),
+            "upper-inf": (-v, math.inf),
+            "tiny": (-1e-9, 1e-9),
+        }[kind]
+    previous = rng.normal(size=n) * 1e-3
+    bounds = Bounds(
+        lb,
+        ub,
+        velocity_lb=-np.abs(rng.normal(size=n)) * 1e-2,
+        velocity_ub=np.abs(rng.normal(size=n)) * 1e-2,
+        acceleration_lb=previous - 1e-3,
+        acceleration_ub=previous + 1e-3,
+        previous=previous,
+    )
+    constraints: list[LinearInequality] = []
+    if rows and draw(st.booleans()):
+        k = draw(st.integers(1, 4))
+        G = rng.normal(size=(k, n)) * 10.0 ** draw(st.floats(0.0, 3.0))
+        x0 = np.clip(rng.normal(size=n) * 1e-3, lb, ub)
+        h = G @ x0 + np.abs(rng.normal(size=k))
+        constraints.append(LinearInequality(G, h, draw(st.booleans()), 10.0 ** draw(st.floats(0.0, 5.0))))
+    objective: list[QuadraticTerm] = []
+    if terms and draw(st.booleans()):
+        F = rng.normal(size=(n, n))
+        P = F.T @ F if draw(st.booleans()) else np.abs(rng.normal(size=n))
+        objective.append(QuadraticTerm(P * 10.0 ** draw(st.floats(-3.0, 3.0)), rng.normal(size=n)))
+    return {"Z": Z, "dU": dU, "bounds": bounds, "constraints": constraints, "terms": objective}
+
+
+def _check_qp_step(step, bounds: Bounds) -> None:  # type: ignore[no-untyped-def]
+    assert isinstance(step.status, StepStatus)
+    assert np.isfinite(step.dq).all()
+    assert bounds.contains(step.dq, tol=0.0), (step.status, step.message)
+    assert step.fallback == (step.status in (StepStatus.FALLBACK, StepStatus.DEADLINE))
+    assert math.isfinite(step.objective) and step.objective >= 0.0
+
+
+@pytest.mark.parametrize("backend", qp_backends())
+@SETTINGS
+@given(problem=problems())
+def test_every_qp_backend_gives_a_finite_step_inside_the_box(backend: str, problem: dict) -> None:
+    solver = QP(backend)
+    for _ in range(2):  # cold, then warm from the first answer
+        step = solver.solve(
+            problem["Z"],
+            problem["dU"],
+            problem["bounds"],
+            constraints=problem["constraints"],
+            terms=problem["terms"],
+            deadline=0.5,
+        )
+        _check_qp_step(step, problem["bounds"])
+
+
+@pytest.mark.parametrize("name", ["pinv-scale", "pinv-clip", "pinv-none", "pinv-scale-acc", "dls"])
+@SETTINGS
+@given(problem=problems())
+def test_every_baseline_gives_a_finite_step_inside_its_box(name: str, problem: dict) -> None:
+    solver = {
+        "pinv-scale": lambda: PseudoInverse("scale"),
+        "pinv-clip": lambda: PseudoInverse("clip"),
+        "pinv-none": lambda: PseudoInverse("none"),
+        "pinv-scale-acc": lambda: PseudoInverse("scale", acceleration=True),
+        "dls": lambda: DampedLeastSquares(10.0),
+    }[name]()
+    b = problem["bounds"]
+    step = solver.solve(problem["Z"], problem["dU"], b, constraints=problem["constraints"], terms=problem["terms"])
+    assert np.isfinite(step.dq).all()
+    if name == "pinv-none":
+        assert step.status is StepStatus.UNBOUNDED
+        return
+    if name == "pinv-scale-acc":
+        lo, hi, _ = intersect(b.acceleration_lb, b.acceleration_ub, b.velocity_lb, b.velocity_ub)
+    else:
+        lo, hi = b.velocity_lb, b.velocity_ub
+    assert ((step.dq >= lo) & (step.dq <= hi)).all()
+    assert step.status in (StepStatus.OPTIMAL, StepStatus.SATURATED)
+
+
+@SETTINGS
+@given(
+    problem=problems(rows=False, terms=False),
+    what=st.sampled_from(["Z-nan", "Z-shape", "dU-shape", "dU-inf", "bounds-n", "bounds-type", "deadline", "rows"]),
+    solver=st.sampled_from(["qp", "pinv", "dls"]),
+)
+def test_bad_arguments_raise_a_typed_error_naming_them(problem: dict, what: str, solver: str) -> None:
+    s = {"qp": lambda: QP("daqp"), "pinv": PseudoInverse, "dls": lambda: DampedLeastSquares(1.0)}[solver]()
+    Z, dU, bounds = problem["Z"], problem["dU"], problem["bounds"]
+    kwargs: dict = {}
+    name, error = what.split("-")[0], QpservoError
+    if what == "Z-nan":
+        Z = Z.copy()
+        Z[0, 0] = math.nan
+        error = NonFiniteError
+    elif what == "Z-shape":
+        Z = Z.ravel()
+        error = ShapeError
+    elif what == "dU-shape":
+        dU = np.concatenate((dU, [1.0]))
+        error = ShapeError
+    elif what == "dU-inf":
+        dU = dU.copy()
+        dU[-1] = math.inf
+        error = NonFiniteError
+    elif what == "bounds-n":
+        bounds = Bounds(np.full(Z.shape[1] + 1, -1.0), np.full(Z.shape[1] + 1, 1.0))
+        error = BoundsError
+    elif what == "bounds-type":
+        bounds = (bounds.lb, bounds.ub)  # type: ignore[assignment]
+        error = ShapeError
+    elif what == "deadline":
+        kwargs["deadline"] = -1.0
+    else:
+        kwargs["constraints"] = [LinearInequality(np.ones((1, Z.shape[1] + 1)), np.ones(1))]
+        name = "constraints"
+    with pytest.raises(error) as info:
+        s.solve(Z, dU, bounds, **kwargs)
+    assert name in str(info.value)
+
+
+@LOOP_SETTINGS
+@given(
+    limits=st.lists(
+        st.sampled_from(
+            ["velocity", "position", "braking", "acceleration", "damper", "fov", "fov-hard", "fov-braking"]
+        ),
+        min_size=1,
+        max_size=4,
+        unique=True,
+    ),
+    seed=st.integers(0, 2**31 - 1),
+    solver=st.sampled_from(["daqp", "proxqp", "osqp", "pinv"]),
+    missing=st.booleans(),
+)
+def test_image_servo_step_with_random_limits_is_finite_and_inside_its_bounds(
+    limits: list[str], seed: int, solver: str, missing: bool
+) -> None:
+    rng = np.random.default_rng(seed)
+    make = {
+        "velocity": lambda: VelocityLimit(scale=float(rng.uniform(0.1, 1.0))),
+        "position": lambda: PositionLimit(),
+        "braking": lambda: PositionLimit(braking=True),
+        "acceleration": lambda: AccelerationLimit(scale=float(rng.uniform(0.1, 1.0))),
+        "damper": lambda: JointDamper(),
+        "fov": lambda: FieldOfView(margin=float(rng.uniform(0.0, 50.0))),
+        "fov-hard": lambda: FieldOfView(margin=10.0, soft=False),
+        "fov-braking": lambda: FieldOfView(margin=10.0, braking=True),
+    }
+    chosen = tuple(make[k]() for k in limits)
+    s = QP(solver) if solver != "pinv" else PseudoInverse("scale")
+    target = np.column_stack((rng.uniform(100, 900, 3), rng.uniform(100, 650, 3)))
+    servo = ImageServo(ROBOT, CAMERA, s, target=target, limits=chosen)
+    q = ROBOT.q_min + (ROBOT.q_max - ROBOT.q_min) * rng.uniform(0.02, 0.98, ROBOT.nq)
+    v_prev = rng.normal(size=ROBOT.n) * 0.2
+    for _ in range(3):
+        pixels = target + rng.normal(size=target.shape) * rng.uniform(1.0, 300.0)
+        if missing:
+            pixels[int(rng.integers(3))] = math.nan
+        out = servo.step(q, pixels, dt=0.01, tau=float(rng.uniform(0.0, 0.005)), v_prev=v_prev, deadline=None)
+        dq = out.step.dq
+        assert np.isfinite(dq).all()
+        if solver != "pinv":
+            assert out.bounds.contains(dq, tol=0.0), (out.step.status, out.step.message)
+        q = ROBOT.integrate(q, dq)
+        v_prev = None  # type: ignore[assignment]
+
+
+@LOOP_SETTINGS
+@given(
+    noise=st.sampled_from([0.0, 0.5, 5.0]),
+    drop=st.sampled_from([0.0, 0.1, 0.3]),
+    outliers=st.sampled_from([0.0, 0.05]),
+    nan=st.sampled_from([0.0, 0.05]),
+    fault=st.sampled_from(["raises", "nan", "wrong-shape", "out-of-box", "stopped-short", "returns-none"]),
+    backend=st.sampled_from(["daqp", "proxqp", "osqp"]),
+    seed=st.integers(0, 1000),
+)
+def test_simulate_with_faults_runs_to_the_end_inside_the_limits(
+    noise: float, drop: float, outliers: float, nan: float, fault: str, backend: str, seed: int
+) -> None:
+    source = FaultyMeasurement(
+        CAMERA, noise=noise, drop=drop, outliers=outliers, nan_points=nan, inf_points=nan, seed=seed
+    )
+    solver = QP(FaultyBackend(backend, fault, seed=seed, rate=0.2), warm_active_set=False)
+    trace = simulate(ROBOT, CAMERA, "medium", 3, solver=solver, dt=0.01, tau=0.002, measurement=source, max_steps=25)
+    s = trace.summary()
+    assert trace.steps == 25
+    assert np.isfinite(trace.dq).all()
+    assert s["velocity_violations"] == 0 and s["position_violations"] == 0
