@@ -124,7 +124,9 @@ def test_faulty_measurement_keeps_the_truth(camera) -> None:  # type: ignore[no-
 
     robot = pa10()
     source = FaultyMeasurement(camera, noise=2.0, outliers=1.0, seed=1)
-    m = source.measure(robot.camera_pose(robot.home), np.asarray(MARKER_START), marker_points(3))
+    args = (robot.camera_pose(robot.home), np.asarray(MARKER_START), marker_points(3))
+    assert source.measure(*args).truth is None  # the first frame (simulate's target) is not damaged
+    m = source.measure(*args)
     assert m.pixels is not None and m.truth is not None
     assert np.hypot(*(m.pixels - m.truth).T).max() >= 50.0
 
