@@ -46,7 +46,7 @@ Method
    * the contour's area over that of its moment ellipse is ≥ 0.98 (1 for an
      ellipse, 0.955 for a square);
    * the plane homography through the four centres (texture circle centres to
-     image ellipse centres, the perspective bias iterated out) predicts each
+     image ellipse centres, corrected once for the perspective bias) predicts each
      circle's image ellipse; its semi-axes must match the measured ones within
      2 px + 10 %: a foreign disc over one circle breaks it (blur, exposure
      and JPEG move the four measured edges by up to 1.9 px against it);
@@ -392,6 +392,13 @@ def _refine(image: NDArray[np.uint8], hole: _Hole, factor: int, ox: int, oy: int
     return _fit(image, window, seed, hole.colour, min_contrast)
 
 
+@functools.lru_cache(maxsize=64)
+def _bin_directions(nb: int) -> tuple[FloatArray, FloatArray]:
+    """Sine and cosine of the parametric angles at the middle of ``nb`` equal bins of an ellipse."""
+    mid = (np.arange(nb) + 0.5) * (2.0 * math.pi / nb) - math.pi
+    return np.sin(mid), np.cos(mid)
+
+
 def _edge_support(dist: FloatArray, angle: FloatArray, a1: float, a2: float) -> tuple[float, float]:
     """Largest smoothed edge deviation [px] and the fraction of the ellipse's perimeter the edge supports.
 
@@ -417,16 +424,19 @@ def _edge_support(dist: FloatArray, angle: FloatArray, a1: float, a2: float) -> 
     n = dist.size
     w = min(n, max(5, int(_SMOOTHING * math.sqrt(a1 * a2)) | 1))
     half = w // 2
-    ext = np.concatenate((dist[n - half :], dist, dist[: w - half - 1]))
-    csum = np.concatenate(([0.0], np.cumsum(ext)))
-    smooth = np.abs(csum[w:] - csum[:-w]) / w
+    # circular moving sums of w edge pixels, centred on each pixel
+    csum = np.cumsum(np.concatenate((dist[n - half :], dist, dist[: w - half - 1])))
+    sums = np.empty(n)
+    sums[0] = csum[w - 1]
+    np.subtract(csum[w:], csum[:-w], out=sums[1:])
+    np.abs(sums, out=sums)
     nb = int(min(72, max(12, math.pi * (a1 + a2) / 3.0)))
-    bins = np.minimum(((angle + math.pi) * (nb / (2.0 * math.pi))).astype(np.intp), nb - 1)
-    supported = np.zeros(nb, dtype=bool)
-    supported[bins[smooth <= _ARC_TOL]] = True
-    mid = (np.arange(nb) + 0.5) * (2.0 * math.pi / nb) - math.pi
-    arc = np.hypot(a1 * np.sin(mid), a2 * np.cos(mid))
-    return float(smooth.max()), float(arc[supported].sum() / arc.sum())
+    sin, cos = _bin_directions(nb)
+    near = angle[sums <= _ARC_TOL * w]
+    bins = np.minimum(((near + math.pi) * (nb / (2.0 * math.pi))).astype(np.intp), nb - 1)
+    supported = np.bincount(bins, minlength=nb) > 0
+    arc = np.hypot(a1 * sin, a2 * cos)  # arc length of each bin (to a common factor)
+    return float(sums.max()) / w, float(arc @ supported / arc.sum())
 
 
 def _fit(
@@ -604,15 +614,14 @@ def _check_plane(ordered: list[_Circle]) -> None:
     """The four ellipses must be one view of the marker's four equal circles on a plane.
 
     The plane homography from the texture's circles to the image is fixed by the four ellipse
-    centres (the perspective bias is iterated out); it predicts each circle's image ellipse, whose
+    centres (corrected once for the perspective bias); it predicts each circle's image ellipse, whose
     semi-axes must match the measured ones within ``_MAX_AXIS_MISMATCH``.
     """
     measured = np.array([c.centre for c in ordered])
     target = measured.copy()
     try:
-        for _ in range(2):
-            centres, axes = _circle_images(target)
-            target += measured - centres
+        centres, _ = _circle_images(target)
+        target += measured - centres  # one correction of the perspective bias: axes within 0.25 px
         _, axes = _circle_images(target)
     except (np.linalg.LinAlgError, cv2.error):
         raise MarkerNotFound("the four circles are not a view of the marker's plane (degenerate homography)") from None
