@@ -186,8 +186,9 @@ def characteristic_polynomial(gain: float, dt: float, *, tau: float = 0.0) -> Fl
 
     Returns
     -------
-    ndarray, shape (3,) or (2,)
-        ``[1, −(1 − λ + λδ), λδ]`` for ``δ = τ/ΔT > 0``, ``[1, −(1 − λ)]`` for ``δ = 0``.
+    coefficients : ndarray
+        ``(3,)`` ``[1, −(1 − λ + λδ), λδ]`` for ``δ = τ/ΔT > 0``, ``(2,)`` ``[1, −(1 − λ)]`` for
+        ``δ = 0``, highest power first.
     """
     lam = _check_gain(gain)
     delta = delay_fraction(dt, tau=tau)
@@ -274,9 +275,9 @@ def loop_poles(gain: float, dt: float, *, tau: float = 0.0) -> ComplexArray:
 
     Returns
     -------
-    poles : ndarray of complex, shape (1,) or (2,)
-        Poles sorted by decreasing modulus, one for ``tau = 0`` and two otherwise; the loop is stable
-        iff all ``|z| < 1``.
+    poles : ndarray of complex
+        ``(1,)`` for ``tau = 0``, else ``(2,)``: the poles sorted by decreasing modulus; the loop is
+        stable iff all ``|z| < 1``.
     """
     import control
 
@@ -371,10 +372,10 @@ def stable_gain_table(
 
     Returns
     -------
-    delta : ndarray, shape (M,)
-        Delay fractions ``τ/ΔT`` (dimensionless).
-    gain_max : ndarray, shape (M,)
-        ``λ_max`` for each (dimensionless).
+    delta : ndarray
+        ``(M,)`` delay fractions ``τ/ΔT`` (dimensionless).
+    gain_max : ndarray
+        ``(M,)`` ``λ_max`` for each (dimensionless).
     """
     if delta is None:
         if int(num) != num or num < 1:
@@ -422,9 +423,9 @@ def steady_state_error(
 
     Returns
     -------
-    e_ss : ndarray, shaped like image_speed
-        The steady-state error [px]; NaN everywhere if the loop is not asymptotically stable
-        (``λ >= λ_max(τ/ΔT)``), which has no steady state.
+    e_ss : ndarray
+        The steady-state error [px], shaped like ``image_speed``; NaN everywhere if the loop is not
+        asymptotically stable (``λ >= λ_max(τ/ΔT)``), which has no steady state.
     """
     lam = _check_gain(gain)
     period, latency = _check_timing(dt, tau)
@@ -446,12 +447,12 @@ class TrackingPrediction(NamedTuple):
 
     Attributes
     ----------
-    t : ndarray, shape (N,)
-        Sampling instants ``k·ΔT`` [s].
-    e : ndarray, shape (N,) or (N, m)
-        Predicted error ``e[k]`` at each sample [px].
-    e_ss : ndarray, shape (N,) or (N, m)
-        Quasi-static prediction ``w[k]/λ`` [px]: the error the loop would settle
+    t : ndarray
+        ``(N,)`` sampling instants ``k·ΔT`` [s].
+    e : ndarray
+        ``(N,)`` or ``(N, m)`` predicted error ``e[k]`` at each sample [px].
+    e_ss : ndarray
+        ``(N,)`` or ``(N, m)`` quasi-static prediction ``w[k]/λ`` [px]: the error the loop would settle
         to if the marker kept the motion of period ``k``; NaN if the loop is unstable.
     """
 
@@ -527,12 +528,12 @@ class VelocitySegments(NamedTuple):
 
     Attributes
     ----------
-    start : ndarray of int, shape (S,)
-        First step index of each run (inclusive).
-    stop : ndarray of int, shape (S,)
-        One past the last step index of each run.
-    displacement : ndarray, shape (S,) or (S, m)
-        Mean per-step displacement over each run [px per step].
+    start : ndarray of int
+        ``(S,)`` first step index of each run (inclusive).
+    stop : ndarray of int
+        ``(S,)`` one past the last step index of each run.
+    displacement : ndarray
+        ``(S,)`` or ``(S, m)`` mean per-step displacement over each run [px per step].
     """
 
     start: NDArray[np.intp]

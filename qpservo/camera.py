@@ -152,10 +152,10 @@ class Camera:
 
         Returns
         -------
-        pixels : ndarray, shape (N, 2)
-            ``(u, v)`` of each point [px].
-        depths : ndarray, shape (N,)
-            The points' z coordinates [m].
+        pixels : ndarray
+            ``(N, 2)`` ``(u, v)`` of each point [px].
+        depths : ndarray
+            ``(N,)`` the points' z coordinates [m].
 
         Raises
         ------
@@ -187,8 +187,8 @@ class Camera:
 
         Returns
         -------
-        inside : ndarray of bool, shape (N,)
-            True where the pixel is inside (every finite pixel, for a camera without a border).
+        inside : ndarray of bool
+            ``(N,)`` true where the pixel is inside (every finite pixel, for a camera without a border).
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]", finite=False)
         finite = np.asarray(np.isfinite(uv).all(axis=1))
@@ -218,8 +218,8 @@ class Camera:
 
         Returns
         -------
-        visible : ndarray of bool, shape (N,)
-            True where the point is in front of the camera and projects inside the image.
+        visible : ndarray of bool
+            ``(N,)`` true where the point is in front of the camera and projects inside the image.
         """
         p = as_float_array(points, "points", (None, 3), units="[m]")
         z = p[:, 2]
@@ -243,8 +243,8 @@ class Camera:
 
         Returns
         -------
-        L : ndarray, shape (2N, 6)
-            Rows ``u1, v1, u2, v2, ...``; the first three columns (linear velocity) in [px/m], the
+        L : ndarray
+            ``(2N, 6)`` rows ``u1, v1, u2, v2, ...``; the first three columns (linear velocity) in [px/m], the
             last three (angular velocity) in [px/rad].
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]")
@@ -280,8 +280,8 @@ def point_interaction(fx: float, fy: float, cx: float, cy: float, uv: FloatArray
 
     Returns
     -------
-    L : ndarray, shape (2N, 6)
-        Rows ``u1, v1, u2, v2, ...``; columns in [px/m] (linear), then [px/rad] (angular).
+    L : ndarray
+        ``(2N, 6)`` rows ``u1, v1, u2, v2, ...``; columns in [px/m] (linear), then [px/rad] (angular).
     """
     n = uv.shape[0]
     if n > 16:

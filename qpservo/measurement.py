@@ -43,10 +43,10 @@ def marker_to_camera(camera_pose: FloatArray, marker_pose: FloatArray) -> tuple[
 
     Returns
     -------
-    R : ndarray, shape (3, 3)
-        Camera-from-Marker rotation.
-    t : ndarray, shape (3,)
-        The Marker origin in the optical frame [m].
+    R : ndarray
+        ``(3, 3)`` camera-from-Marker rotation.
+    t : ndarray
+        ``(3,)`` the Marker origin in the optical frame [m].
     """
     Rc = camera_pose[:3, :3]
     R = Rc.T @ marker_pose[:3, :3]
@@ -66,8 +66,8 @@ def marker_points_in_camera(camera_pose: FloatArray, marker_pose: FloatArray, po
 
     Returns
     -------
-    points : ndarray, shape (N, 3)
-        The points in the camera's optical frame [m].
+    points : ndarray
+        ``(N, 3)`` the points in the camera's optical frame [m].
     """
     R, t = marker_to_camera(camera_pose, marker_pose)
     return points @ R.T + t

@@ -340,8 +340,8 @@ class Robot:
 
         Returns
         -------
-        q : ndarray, shape (nq,)
-            The configuration as a float64 array [rad] (``q`` itself if it already is one).
+        q : ndarray
+            ``(nq,)`` the configuration as a float64 array [rad] (``q`` itself if it already is one).
 
         Raises
         ------
@@ -403,8 +403,8 @@ class Robot:
 
         Returns
         -------
-        q : ndarray, shape (nq,)
-            The configuration as a float64 array [rad].
+        q : ndarray
+            ``(nq,)`` the configuration as a float64 array [rad].
 
         Raises
         ------
@@ -436,8 +436,8 @@ class Robot:
 
         Returns
         -------
-        q : ndarray, shape (nq,)
-            The configuration reached [rad].
+        q : ndarray
+            ``(nq,)`` the configuration reached [rad].
         """
         qa = self.check_q(q)
         d = vector_fast(dq, "dq", self._n, units="[rad]")
@@ -453,8 +453,8 @@ class Robot:
 
         Returns
         -------
-        dq : ndarray, shape (n,)
-            The motion [rad]: ``integrate(q0, difference(q0, q1)) == q1``.
+        dq : ndarray
+            ``(n,)`` the motion [rad]: ``integrate(q0, difference(q0, q1)) == q1``.
         """
         if self._simple:
             return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
@@ -472,8 +472,8 @@ class Robot:
 
         Returns
         -------
-        T : ndarray, shape (4, 4)
-            World-from-frame homogeneous transform [m].
+        T : ndarray
+            ``(4, 4)`` world-from-frame homogeneous transform [m].
         """
         qa = self.check_q(q)
         if not isinstance(frame, str) or not self.model.existFrame(frame):
@@ -492,8 +492,8 @@ class Robot:
 
         Returns
         -------
-        T : ndarray, shape (4, 4)
-            World-from-tool homogeneous transform [m].
+        T : ndarray
+            ``(4, 4)`` world-from-tool homogeneous transform [m].
         """
         qa = self.check_q(q)
         pin.forwardKinematics(self.model, self.data, qa)
@@ -509,8 +509,8 @@ class Robot:
 
         Returns
         -------
-        T : ndarray, shape (4, 4)
-            World-from-camera (optical frame) homogeneous transform [m].
+        T : ndarray
+            ``(4, 4)`` world-from-camera (optical frame) homogeneous transform [m].
         """
         qa = self.check_q(q)
         pin.forwardKinematics(self.model, self.data, qa)
@@ -526,8 +526,8 @@ class Robot:
 
         Returns
         -------
-        J : ndarray, shape (6, n)
-            The camera twist (v, ω) per unit motion: rows 0-2 the linear velocity of the optical
+        J : ndarray
+            ``(6, n)`` the camera twist (v, ω) per unit motion: rows 0-2 the linear velocity of the optical
             centre [m/rad], rows 3-5 the angular velocity [rad/rad], both in the optical frame's axes
             (Pinocchio's ``LOCAL``).
         """
@@ -543,8 +543,8 @@ class Robot:
 
         Returns
         -------
-        J : ndarray, shape (6, n)
-            The camera Jacobian, as `camera_jacobian` returns it [m/rad, rad/rad].
+        J : ndarray
+            ``(6, n)`` the camera Jacobian, as `camera_jacobian` returns it [m/rad, rad/rad].
         """
         return pin.computeFrameJacobian(self.model, self.data, q, self._fid, pin.LOCAL)
 

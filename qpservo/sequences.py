@@ -49,8 +49,8 @@ def rpy_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
 
     Returns
     -------
-    R : ndarray, shape (3, 3)
-        The rotation matrix.
+    R : ndarray
+        ``(3, 3)`` the rotation matrix.
     """
     return np.array(pin.rpy.rpyToMatrix(float(yaw), float(pitch), float(roll)))
 
@@ -65,8 +65,8 @@ def rpy_from_rotation(R: ArrayLike) -> FloatArray:
 
     Returns
     -------
-    rpy : ndarray, shape (3,)
-        ``(roll, pitch, yaw)`` [rad], with ``rpy_matrix(*rpy) == R``; pitch in ``[−π/2, π/2]``.
+    rpy : ndarray
+        ``(3,)`` ``(roll, pitch, yaw)`` [rad], with ``rpy_matrix(*rpy) == R``; pitch in ``[−π/2, π/2]``.
     """
     r, p, y = pin.rpy.matrixToRpy(np.asarray(R, dtype=float))
     return np.array([y, p, r])
@@ -84,8 +84,8 @@ def pose_from_xyz_rpy(xyz: ArrayLike, rpy: ArrayLike) -> FloatArray:
 
     Returns
     -------
-    T : ndarray, shape (4, 4)
-        The pose [m], rotation ``rpy_matrix(*rpy)`` and translation ``xyz``.
+    T : ndarray
+        ``(4, 4)`` the pose [m], rotation ``rpy_matrix(*rpy)`` and translation ``xyz``.
     """
     T = np.eye(4)
     a = as_float_array(rpy, "rpy", (3,), units="[rad]")
@@ -135,8 +135,8 @@ def load_sequence(sequence: str | PathLike[str]) -> FloatArray:
 
     Returns
     -------
-    poses : ndarray, shape (K, 4, 4)
-        World-from-Marker homogeneous transforms [m], one per line (one per control period).
+    poses : ndarray
+        ``(K, 4, 4)`` world-from-Marker homogeneous transforms [m], one per line (one per control period).
 
     Raises
     ------
@@ -178,8 +178,8 @@ def marker_points(points: int | ArrayLike) -> FloatArray:
 
     Returns
     -------
-    points : ndarray, shape (N, 3)
-        The points in the Marker frame [m] (a copy).
+    points : ndarray
+        ``(N, 3)`` the points in the Marker frame [m] (a copy).
     """
     if isinstance(points, (int, np.integer)) and not isinstance(points, bool):
         if int(points) not in _POINT_SETS:

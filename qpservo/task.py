@@ -92,8 +92,8 @@ def task_matrix(
 
     Returns
     -------
-    Z : ndarray, shape (2N, n)
-        The image Jacobian [px/rad], rows ``u1, v1, u2, v2, ...``.
+    Z : ndarray
+        ``(2N, n)`` the image Jacobian [px/rad], rows ``u1, v1, u2, v2, ...``.
     """
     if interaction == "desired":
         assert desired is not None
@@ -140,8 +140,8 @@ class ImageTask:
 
         Returns
         -------
-        dU : ndarray, shape (2N,)
-            ``target − pixels`` [px], stacked ``u1, v1, u2, v2, ...``.
+        dU : ndarray
+            ``(2N,)`` ``target − pixels`` [px], stacked ``u1, v1, u2, v2, ...``.
         """
         t = as_float_array(target, "target", self.pixels.shape, units="[px]")
         return (t - self.pixels).reshape(-1)
@@ -159,8 +159,8 @@ def points_in_camera(camera_pose: ArrayLike, points_world: ArrayLike) -> FloatAr
 
     Returns
     -------
-    points : ndarray, shape (N, 3)
-        The points in the camera's optical frame [m].
+    points : ndarray
+        ``(N, 3)`` the points in the camera's optical frame [m].
     """
     T = as_float_array(camera_pose, "camera_pose", (4, 4), units="[m]")
     P = as_float_array(points_world, "points_world", (None, 3), units="[m]")
@@ -308,10 +308,10 @@ def report_image_jacobian(
 
     Returns
     -------
-    Z : ndarray, shape (2N, n)
-        The image Jacobian [px/rad] in the report's convention.
-    pixels : ndarray, shape (N, 2)
-        The report's ``(u, v)`` [px], relative to the principal point.
+    Z : ndarray
+        ``(2N, n)`` the image Jacobian [px/rad] in the report's convention.
+    pixels : ndarray
+        ``(N, 2)`` the report's ``(u, v)`` [px], relative to the principal point.
     """
     import pinocchio as pin
 

@@ -50,8 +50,8 @@ def pose_configuration(T: ArrayLike) -> FloatArray:
 
     Returns
     -------
-    q : ndarray, shape (7,)
-        Position ``(x, y, z)`` [m] then the unit quaternion ``(qx, qy, qz, qw)``: Pinocchio's
+    q : ndarray
+        ``(7,)`` position ``(x, y, z)`` [m] then the unit quaternion ``(qx, qy, qz, qw)``: Pinocchio's
         ``SE3ToXYZQUAT``, the free-flyer joint's coordinates.
 
     Raises

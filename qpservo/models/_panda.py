@@ -170,8 +170,8 @@ def panda_marker_poses() -> FloatArray:
 
     Returns
     -------
-    poses : ndarray, shape (250, 4, 4)
-        World-from-Marker homogeneous transforms [m], one per control period.
+    poses : ndarray
+        ``(250, 4, 4)`` world-from-Marker homogeneous transforms [m], one per control period.
     """
     resource = files("qpservo") / "data" / "motions" / PANDA_MOTION_FILE
     with as_file(resource) as path:
