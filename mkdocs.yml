@@ -27,6 +27,9 @@ theme:
     - navigation.sections
     - navigation.top
     - toc.follow
+    # the page's contents in the left sidebar: one sidebar, so a 100-character code line and a
+    # 7-column table fit at 1280 px without a horizontal scroll
+    - toc.integrate
   palette:
     - scheme: default
       primary: indigo

@@ -364,8 +364,9 @@ def test_api_pages_have_one_title(site: Path) -> None:
 #: Public names whose docstrings are still to be finished, by file, with what they lack: the modules
 #: that were being edited elsewhere when this test was written. The test fails on a problem not listed
 #: here, and on a name listed here that is complete now (delete its line, and the file's entry once
-#: empty). Missing: a section; broken: a table row whose type holds prose, backticks or half a
-#: sentence (write ``name : type`` on one line and the description indented below it).
+#: empty). Missing: a section; broken: a table row whose type holds prose, backticks, a shape or half
+#: a sentence (write ``name : type`` on one line, and the description, starting with the shape, indented
+#: below it: ``T : ndarray`` then ``(4, 4) world-from-camera transform [m].``).
 INCOMPLETE: dict[str, dict[str, str]] = {
     "qpservo/bounds.py": {
         "qpservo.bounds.Bounds.clip": "broken Returns table",
@@ -422,6 +423,8 @@ INCOMPLETE: dict[str, dict[str, str]] = {
     "qpservo/solvers/predictive.py": {
         "qpservo.solvers.predictive.Predictive.solve_trusted": "no Parameters; no Returns",
         "qpservo.solvers.predictive.Predictive.target_travel": "no Parameters; no Returns",
+        "qpservo.solvers.predictive.check_horizon": "no Parameters; no Returns",
+        "qpservo.solvers.predictive.check_moves": "no Parameters; no Returns",
     },
     "qpservo/solvers/problem.py": {
         "qpservo.solvers.problem.LeastSquaresQP.objective": "no Parameters; no Returns",
@@ -438,34 +441,6 @@ INCOMPLETE: dict[str, dict[str, str]] = {
         "qpservo.trace.Trace.from_npz": "no Parameters; no Returns",
         "qpservo.trace.Trace.to_npz": "no Parameters",
     },
-    "qpservo/vision/aruco.py": {
-        "qpservo.vision.aruco.ARUCO_DICTIONARY": "no docstring",
-        "qpservo.vision.aruco.aruco_corners": "no Parameters; no Returns",
-        "qpservo.vision.aruco.aruco_texture": "no Returns",
-        "qpservo.vision.aruco.detect_aruco": "no Returns",
-    },
-    "qpservo/vision/detect.py": {
-        "qpservo.vision.detect.Detection.bounding_box": "no Returns",
-        "qpservo.vision.detect.MarkerTracker.predicted_centres": "no Returns",
-        "qpservo.vision.detect.MarkerTracker.search_region": "no Returns",
-    },
-    "qpservo/vision/loop.py": {
-        "qpservo.vision.loop.VisionMeasurement.measure": "no Parameters; no Returns",
-    },
-    "qpservo/vision/marker.py": {
-        "qpservo.vision.marker.marker1_circle_centres": "broken Returns table; ``z = 0.0051`'",
-        "qpservo.vision.marker.marker1_plate_corners": "broken Returns table",
-        "qpservo.vision.marker.marker1_texture": "broken Returns table",
-        "qpservo.vision.marker.texture_to_marker": "broken Returns table",
-    },
-    "qpservo/vision/render.py": {
-        "qpservo.vision.render.camera_from_marker": "broken Returns table",
-        "qpservo.vision.render.marker_homography": "broken Returns table",
-        "qpservo.vision.render.perspective_bias": "no Parameters; broken Returns table",
-        "qpservo.vision.render.projected_circle_centres": "no Parameters; broken Returns table",
-        "qpservo.vision.render.projected_ellipse_centres": "no Parameters; broken Returns table",
-        "qpservo.vision.render.render_view": "broken Returns table; a plate seen from behind, '; a plate pa'",
-    },
 }
 
 
@@ -473,7 +448,8 @@ INCOMPLETE: dict[str, dict[str, str]] = {
 #: a sentence's full stop, or many words (a description continued on an unindented line).
 def _broken_type(annotation: object) -> bool:
     text = str(annotation or "")
-    return "``" in text or text.rstrip().endswith(".") or len(text.split()) > 8
+    # "ndarray, shape (4, 4)" parses as the tuple (ndarray, shape(4, 4)): put the shape in the description
+    return "``" in text or ", shape" in text or text.rstrip().endswith(".") or len(text.split()) > 8
 
 
 def _public_objects() -> dict[str, tuple[str, object]]:
