@@ -214,11 +214,14 @@ def run_campaign(p: Plan, *, seed: int, jobs: int = 1, quiet: bool = False) -> d
         results["vision_blind"] = run_vision_blind(max_steps=p.blind_max_steps)
         timings["loop-fault grid"] = time.perf_counter() - t
 
-        t = section(f"long runs: {p.long_steps} steps (direct backends), {p.long_short_steps} (others)")
+        t = section(
+            f"long runs: {p.long_steps} steps (qp-daqp), {p.long_steps // 3} (ProxQP, OSQP), "
+            f"{p.long_short_steps} (others)"
+        )
         longs = []
-        for name in ("qp-daqp", "qp-proxqp", "qp-osqp"):
+        for name, n in (("qp-daqp", p.long_steps), ("qp-proxqp", p.long_steps // 3), ("qp-osqp", p.long_steps // 3)):
             say(f"  {name}")
-            longs.append(run_long(name, p.long_steps, seed=seed))
+            longs.append(run_long(name, n, seed=seed))
         others = [f"qp-{b}" for b in qp_backends() if b.startswith("qpsolvers:")]
         for name in (*others, "pinv-scale", "qp-daqp-acc-fov"):
             say(f"  {name}")
@@ -227,10 +230,11 @@ def run_campaign(p: Plan, *, seed: int, jobs: int = 1, quiet: bool = False) -> d
         timings["long runs"] = time.perf_counter() - t
 
         t = section(f"timing at ΔT = 5 ms: {p.timing_steps} steps per controller")
-        timing = []
-        for name in (*[f"qp-{b}" for b in qp_backends()], "pinv-scale", "qp-daqp-acc"):
-            timing.append(run_timing(name, p.timing_steps, seed=seed))
-        results["timing"] = timing
+        names = (*[f"qp-{b}" for b in qp_backends()], "pinv-scale", "qp-daqp-acc")
+        results["timing"] = [run_timing(name, p.timing_steps, seed=seed) for name in names]
+        results["timing_measured"] = [
+            run_timing(name, max(p.timing_steps // 4, 300), seed=seed, measured=True) for name in names
+        ]
         timings["timing"] = time.perf_counter() - t
 
         t = section(f"damaged frames: {p.vision_frames} per damage and level (twice that for occlusions)")

@@ -511,10 +511,11 @@ def run_long(name: str, steps: int, *, seed: int, samples: int = 50, track: bool
     }
 
 
-def run_timing(name: str, steps: int, *, seed: int) -> dict[str, Any]:
-    """`qpservo.simulate` at ΔT = 5 ms with ``tau="measured"``, the sequences one after another.
+def run_timing(name: str, steps: int, *, seed: int, measured: bool = False) -> dict[str, Any]:
+    """`qpservo.simulate` at ΔT = 5 ms, the sequences one after another, pixel noise σ = 0.5 px.
 
-    Pixel noise σ = 0.5 px; the deadline of each solve is what is left of its period. Returns the
+    With ``measured=False``, τ is modelled at 1 ms and each solve's deadline is ΔT − τ = 4 ms; with
+    ``measured=True``, ``tau="measured"`` and the deadline is what is left of each period. Returns the
     deadline misses, overruns (the step's time reached ΔT: the robot held still), fallbacks, and the
     solve times (median, p99, max) over the steps the solver chose.
     """
@@ -537,7 +538,8 @@ def run_timing(name: str, steps: int, *, seed: int) -> dict[str, Any]:
                     3,
                     solver=c.solver(),
                     dt=0.005,
-                    tau="measured",
+                    tau="measured" if measured else 0.001,
+                    deadline=None if measured else 0.004,
                     measurement=FaultyMeasurement(camera, noise=0.5, seed=seed + k),
                     limits=c.limits,
                     terms=c.terms,
@@ -553,11 +555,20 @@ def run_timing(name: str, steps: int, *, seed: int) -> dict[str, Any]:
     solve = np.concatenate([t.solve_time[t.solved] for t in traces]) if traces else np.zeros(0)
     tau = np.concatenate([t.tau for t in traces]) if traces else np.zeros(0)
     viol = sum(t.summary()["velocity_violations"] + t.summary()["position_violations"] for t in traces)
+    streak = longest = 0
+    for t in traces:
+        streak = 0
+        for s in t.status.tolist():
+            streak = streak + 1 if s == "overrun" else 0
+            longest = max(longest, streak)
     return {
         "controller": name,
+        "tau": "measured" if measured else 0.001,
         "steps": int(status.shape[0]),
         "deadline_misses": int(np.count_nonzero(status == "deadline")),
         "overruns": int(np.count_nonzero(status == "overrun")),
+        "longest_overrun_streak": int(longest),
+        "runs": len(traces),
         "fallbacks": int(np.count_nonzero(status == "fallback")),
         "violations": int(viol),
         "solve_median_us": float(np.median(solve) * 1e6) if solve.size else math.nan,

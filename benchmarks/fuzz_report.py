@@ -377,36 +377,22 @@ def _markdown(results: dict[str, Any], figs: dict[str, str], rel: str) -> str:
         ],
     ]
     L += _table(["", ""], rows)
-    add("Deadline misses at ΔT = 5 ms (the loop, τ measured, deadline what is left of each period):")
-    add("")
-    L += _table(
-        [
-            "controller",
-            "steps",
-            "deadline misses",
-            "overruns",
-            "solve p99 [µs]",
-            "solve max [ms]",
-            "velocity/position violations",
-        ],
-        [
-            [
-                t["controller"],
-                _n(t["steps"]),
-                _n(t["deadline_misses"]),
-                _n(t["overruns"]),
-                _g(t["solve_p99_us"]),
-                _g(t["solve_max_ms"]),
-                _n(t["violations"]) + (f" (crash: {t['crash']})" if t["crash"] else ""),
-            ]
-            for t in results["timing"]
-        ],
-    )
     add(
-        "An *overrun* is a step whose whole time (measure, solve, bookkeeping) reached ΔT: the robot holds "
-        "still. A velocity violation with τ measured is a step that took longer than the time its bounds "
-        "were built for (`simulate` budgets the rest of a step from the last 20 steps); on a loaded machine "
-        "a pre-empted step does that."
+        "Deadline misses at ΔT = 5 ms: `simulate` on the course's sequences one after another (3 points, noise "
+        "0.5 px), τ = 1 ms modelled, each solve's deadline ΔT − τ = 4 ms:"
+    )
+    add("")
+    L += _timing_table(results["timing"])
+    add(
+        'The same with `tau="measured"` (each step\'s own time; the deadline what is left of the period). An '
+        "*overrun* is a step whose time reached ΔT: no command, the robot holds still."
+    )
+    add("")
+    L += _timing_table(results["timing_measured"])
+    add(
+        "A velocity violation with τ measured is a step that took longer than the time its bounds were built "
+        "for (`simulate` budgets the rest of a step from the last 20 steps); on a loaded machine a pre-empted "
+        "step does that."
     )
     add("")
     _findings(L, results, S)
@@ -419,6 +405,24 @@ def _markdown(results: dict[str, Any], figs: dict[str, str], rel: str) -> str:
     _vision(L, results, figs, rel)
     _inputs(L, results)
     return "\n".join(L).rstrip() + "\n"
+
+
+def _timing_table(rows: list[dict[str, Any]]) -> list[str]:
+    return _table(
+        ["controller", "steps", "deadline misses", "overruns", "solve p99 [µs]", "solve max [ms]", "violations"],
+        [
+            [
+                t["controller"],
+                _n(t["steps"]),
+                _n(t["deadline_misses"]),
+                _n(t["overruns"]),
+                _g(t["solve_p99_us"]),
+                _g(t["solve_max_ms"]),
+                _n(t["violations"]) + (f" (crash: {t['crash']})" if t["crash"] else ""),
+            ]
+            for t in rows
+        ],
+    )
 
 
 def results_hang(results: dict[str, Any]) -> str:
@@ -450,6 +454,14 @@ def _findings(L: list[str], results: dict[str, Any], S: dict[str, Any]) -> None:
             if e["what"] in ("overran its deadline", "hung"):
                 continue
             items.append(f"`{name}`, problem {e['problem']} ({e['role']}): {e['what']}: {e['detail']}")
+    for t in results.get("timing_measured", []):
+        if t["longest_overrun_streak"] >= 50:
+            items.append(
+                f"**τ measured at ΔT = 5 ms, `{t['controller']}`**: {_n(t['overruns'])} of {_n(t['steps'])} steps "
+                f"overran, {_n(t['longest_overrun_streak'])} in a row: after one step that takes too long, the "
+                "budget of the next ones never shrinks again (overrun steps add no new timing), so the arm holds "
+                "still for the rest of the run."
+            )
     for f, v in results["faults"].items():
         if f == "steps":
             continue
