@@ -60,9 +60,7 @@ def run(robot_name: str, sequence: str, points: int, dt: float, controller: str,
         dt=dt,
         tau=TAU,
         gain=GAIN,
-        depth=DEPTH,
-        limits=c.limits,
-        terms=c.terms,
+        **c.servo_options(DEPTH),
         max_steps=max_steps,
     )
 

@@ -12,15 +12,17 @@ import platform
 import subprocess
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 import qpservo
 from qpservo import Camera, Robot, pa10, pa10_camera
+from qpservo.estimation import ConstantVelocityKalman, TargetMotionEstimate
 from qpservo.limits import AccelerationLimit, FieldOfView, JointDamper, Limit, PositionLimit, VelocityLimit
-from qpservo.solvers import QP, DampedLeastSquares, PseudoInverse, StepSolver, available_backends
+from qpservo.solvers import QP, DampedLeastSquares, Predictive, PseudoInverse, StepSolver, available_backends
+from qpservo.task import Depth
 from qpservo.terms import Term
 
 #: Damping of the ``dls`` controllers [px/rad].
@@ -58,6 +60,10 @@ class Controller:
         ``"velocity"`` (the 2016 limits) or ``"acceleration"``.
     help
         One line for ``--help`` and the docs.
+    feedforward
+        Makes a fresh target-motion estimate for the servo (``ImageServo(feedforward=...)``), or None.
+    depth
+        The servo's depth (``"estimated"``, say), or None for the benchmark's own ``--depth``.
     """
 
     name: str
@@ -66,7 +72,28 @@ class Controller:
     terms: tuple[Term, ...] = ()
     family: str = "velocity"
     help: str = ""
-    options: dict[str, Any] = field(default_factory=dict)
+    feedforward: Callable[[], TargetMotionEstimate] | None = None
+    depth: Depth | None = None
+
+    def servo_options(self, depth: Depth) -> dict[str, Any]:
+        """Keyword arguments of `qpservo.simulate` (and `qpservo.ImageServo`) for this controller.
+
+        Parameters
+        ----------
+        depth
+            The run's depth, used unless the controller has its own.
+
+        Returns
+        -------
+        dict
+            ``limits``, ``terms``, ``depth`` and ``feedforward`` (a fresh estimate, or None).
+        """
+        return {
+            "limits": self.limits,
+            "terms": self.terms,
+            "depth": depth if self.depth is None else self.depth,
+            "feedforward": None if self.feedforward is None else self.feedforward(),
+        }
 
 
 def _qp(backend: str) -> Callable[[], StepSolver]:
@@ -114,6 +141,22 @@ def controllers() -> dict[str, Controller]:
         add(Controller(f"qp-{b}", _qp(b), help=f"qpservo's QP on {b}, velocity and position limits"))
     add(
         Controller(
+            "qp-daqp-ff",
+            _qp("daqp"),
+            help="qp-daqp cancelling the target's predicted image motion (constant-velocity Kalman filter)",
+            feedforward=ConstantVelocityKalman,
+        )
+    )
+    add(
+        Controller(
+            "qp-daqp-depth",
+            _qp("daqp"),
+            help='qp-daqp with each point\'s depth estimated online (depth="estimated", from 0.5 m)',
+            depth="estimated",
+        )
+    )
+    add(
+        Controller(
             "pinv-scale-acc",
             lambda: PseudoInverse("scale", acceleration=True),
             acceleration_limits(),
@@ -151,6 +194,27 @@ def controllers() -> dict[str, Controller]:
                 help=f"qp-{b}-acc plus joint-limit dampers",
             )
         )
+    add(
+        Controller(
+            "qp-daqp-acc-ff",
+            _qp("daqp"),
+            acceleration_limits(),
+            family="acceleration",
+            help="qp-daqp-acc cancelling the target's predicted image motion (constant-velocity Kalman filter)",
+            feedforward=ConstantVelocityKalman,
+        )
+    )
+    add(
+        Controller(
+            "mpc-daqp-acc",
+            lambda: Predictive(backend="daqp"),
+            acceleration_limits(),
+            family="acceleration",
+            help="predictive (MPC) step on daqp over the default horizon, the target's motion estimated "
+            "(constant-velocity Kalman filter); every stage under the acceleration limits",
+            feedforward=ConstantVelocityKalman,
+        )
+    )
     return out
 
 

@@ -96,9 +96,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         solver=controller.solver(),
         dt=cell.dt,
         tau=cell.tau,
-        depth=cell.depth,
-        limits=controller.limits,
-        terms=controller.terms,
+        **controller.servo_options(cell.depth),
     )
     record: dict[str, Any] = {
         "robot": cell.robot,

@@ -83,8 +83,10 @@ def make_servo(name: str, problems: dict[str, np.ndarray], rows: int) -> ImageSe
     """The servo of a controller, with ``rows`` extra field-of-view rows."""
     robot, camera = pa10(), pa10_camera()
     c = get_controller(name)
-    limits = (*c.limits, FieldOfViewRows(rows)) if rows else c.limits
-    return ImageServo(robot, camera, c.solver(), target=problems["target"], depth=0.5, limits=limits, terms=c.terms)
+    options = c.servo_options(0.5)
+    if rows:
+        options["limits"] = (*c.limits, FieldOfViewRows(rows))
+    return ImageServo(robot, camera, c.solver(), target=problems["target"], **options)
 
 
 def servo_step(servo: ImageServo, problems: dict[str, np.ndarray], *, dt: float) -> tuple[Callable[[], None], StepFn]:
@@ -240,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     breakdown: dict[str, dict[str, float]] = {}
     if args.breakdown:
         for name, servo in servos.items():
+            if callable(getattr(servo.solver, "solve_period", None)) or servo.feedforward or servo.depth_estimator:
+                continue  # the parts below are those of a one-step servo with a fixed depth
             servo.reset()
             parts = servo_parts(servo, problems, dt=args.dt)
             samples = np.array([parts(i) for _ in range(args.repeat) for i in range(count)])

@@ -21,7 +21,8 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_float_array, matrix_fast, positive_float, vector_fast
 from .bounds import Bounds, motion_time
 from .camera import Camera, point_interaction
-from .errors import DepthError, NonFiniteError, ShapeError
+from .errors import DepthError, NonFiniteError, RangeError, ShapeError
+from .estimation import DepthEstimator, TargetMotionEstimate
 from .limits import Limit, PositionLimit, StepContext, VelocityLimit, bounds_from_limits
 from .robot import Robot
 from .solvers.base import Step, StepSolver, StepStatus, check_deadline, count_active
@@ -91,8 +92,9 @@ class ImageServo:
     gain
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
-        Depth in the interaction matrix: a number [m] for every point, or ``"true"`` to use the
-        depths given to `step` each period.
+        Depth in the interaction matrix: a number [m] for every point, ``"true"`` to use the depths
+        given to `step` each period, or ``"estimated"`` to estimate them online from the image motion
+        and the camera's own motion (`qpservo.estimation.DepthEstimator`).
     limits
         The limits each period's step must respect (`qpservo.limits`); default velocity and position.
     terms
@@ -104,6 +106,12 @@ class ImageServo:
     target_depth
         The points' depths at the target [m] (a number or ``(N,)``), > 0: required for
         ``"desired"`` and ``"mean"``.
+    feedforward
+        A target-motion estimate (`qpservo.estimation`): each period the servo feeds it the pixels and
+        the image motion its own last step caused, and cancels its prediction of the target's motion
+        over the next period.
+    depth_estimator
+        The estimator of ``depth="estimated"`` (default ``DepthEstimator(initial=0.5)``).
 
     Raises
     ------
@@ -130,6 +138,8 @@ class ImageServo:
         terms: Sequence[Term] = (),
         interaction: Interaction = "current",
         target_depth: float | ArrayLike | None = None,
+        feedforward: TargetMotionEstimate | None = None,
+        depth_estimator: DepthEstimator | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise ShapeError(f"robot: expected a qpservo.Robot, got {type(robot).__name__}")
@@ -143,10 +153,26 @@ class ImageServo:
         self.target.flags.writeable = False
         self.solver = solver
         self.gain = positive_float(gain, "gain", what="a gain")
-        d = check_depth(depth)
+        self._estimated_depth = isinstance(depth, str) and depth == "estimated"
+        d = None if self._estimated_depth else check_depth(depth)
         self.depth = depth
         self._n = self.target.shape[0]
         self._fixed: FloatArray | None = None if d is None else np.full(self._n, d)
+        if depth_estimator is not None and not self._estimated_depth:
+            raise RangeError('depth_estimator: only used with depth="estimated"')
+        self.depth_estimator: DepthEstimator | None = (
+            (depth_estimator if depth_estimator is not None else DepthEstimator(0.5)) if self._estimated_depth else None
+        )
+        if feedforward is not None and not (
+            callable(getattr(feedforward, "update", None)) and callable(getattr(feedforward, "predict", None))
+        ):
+            raise ShapeError(
+                f"feedforward: expected a target-motion estimate with update() and predict(), got {feedforward!r}"
+            )
+        self.feedforward = feedforward
+        self._observing = feedforward is not None or self._estimated_depth
+        self._previous: tuple[FloatArray, FloatArray] | None = None  # last pixels (N, 2), camera twist (6,)
+        self._observed: tuple[FloatArray, FloatArray] = (np.zeros((0, 2)), np.zeros((6, 0)))
         self.interaction: Interaction = check_interaction(interaction)
         self._desired: FloatArray | None = None
         if self.interaction != "current":
@@ -184,6 +210,8 @@ class ImageServo:
         if not callable(getattr(solver, "solve", None)):
             raise ShapeError(f"solver: expected a step solver with a solve(Z, dU, bounds) method, got {solver!r}")
         self._solver = solver
+        period = getattr(solver, "solve_period", None)
+        self._period = period if callable(period) else None
         trusted = getattr(solver, "solve_trusted", None)
         if callable(trusted):
             self._solve = trusted
@@ -213,9 +241,14 @@ class ImageServo:
         return self._v_prev.copy()
 
     def reset(self) -> None:
-        """Forget the solver's warm start and the last commanded velocity (between independent runs)."""
+        """Forget the solver's warm start, the last commanded velocity and the estimators' state."""
         self._solver.reset()
         self._v_prev = self._zero_v
+        self._previous = None
+        if self.feedforward is not None:
+            self.feedforward.reset()
+        if self.depth_estimator is not None:
+            self.depth_estimator.reset()
 
     def hold(self) -> None:
         """Record that the robot held still this period (no command went out in time): the next period
@@ -302,8 +335,17 @@ class ImageServo:
         else:
             J = matrix_fast(jacobian, "jacobian", 6, n)
             robot.check_q(qa)
-        z = self._fixed if self._fixed is not None else self._depths(depths)
-        ff = None if feedforward is None else as_float_array(feedforward, "feedforward", (self._n, 2), units="[px]")
+        if self._observing:
+            self._observed = (uv, J)
+            z, estimate = self._observe(uv, depths)
+        else:
+            z = self._fixed if self._fixed is not None else self._depths(depths)
+            estimate = None
+        ff: FloatArray | None
+        if feedforward is not None:
+            ff = as_float_array(feedforward, "feedforward", (self._n, 2), units="[px]")
+        else:
+            ff = estimate
         vp = self._v_prev if v_prev is None else vector_fast(v_prev, "v_prev", n, units="[rad/s]")
         dU = (self.target - uv).ravel()
         if self.gain != 1.0:
@@ -384,6 +426,33 @@ class ImageServo:
         return self._brake(qa, vp, dt, float(tau), span, t0, reason)
 
     # -- the parts of a period ------------------------------------------------------------------
+    def _observe(self, uv: FloatArray, depths: ArrayLike | None) -> tuple[FloatArray, FloatArray | None]:
+        """Feed the estimators this period's pixels and the last period's own motion; the depths to use
+        and the predicted target motion."""
+        previous = self._previous
+        if self.depth_estimator is not None:
+            if previous is not None:
+                self.depth_estimator.update(previous[0], uv, previous[1], self.camera)
+            z = self.depth_estimator.depths_for(self._n)
+        else:
+            z = self._fixed if self._fixed is not None else self._depths(depths)
+        estimate = None
+        if self.feedforward is not None:
+            explained = None
+            if previous is not None:
+                fx, fy, cx, cy = self._intrinsics
+                old = previous[0]
+                seen = np.isfinite(old).all(axis=1) & np.isfinite(z)
+                explained = np.full((self._n, 2), np.nan)
+                if seen.any():
+                    L = point_interaction(fx, fy, cx, cy, old[seen], z[seen])
+                    explained[seen] = L.dot(previous[1]).reshape(-1, 2)
+            self.feedforward.update(uv, explained)
+            predicted = self.feedforward.predict()
+            if predicted is not None:
+                estimate = np.where(np.isfinite(predicted), predicted, 0.0)
+        return z, estimate
+
     def _depths(self, depths: ArrayLike | None) -> FloatArray:
         if self._fixed is not None:
             return self._fixed
@@ -430,13 +499,25 @@ class ImageServo:
             budget: float | None = max(span - (time.perf_counter() - t0), 1e-6)
         else:
             budget = check_deadline(deadline)
-        step = self._solve(Z, dU, bounds, rows, terms, budget)
+        period = self._period
+        if period is not None and ctx.Z is not None:
+            # A planner over several periods (`qpservo.solvers.Predictive`) takes the whole period.
+            step = period(ctx, dU, bounds, rows, terms, limits=self.limits, gain=self.gain, deadline=budget)
+        else:
+            step = self._solve(Z, dU, bounds, rows, terms, budget)
         if relaxed:
             note = "; ".join(relaxed)
             status = StepStatus.RELAXED if step.status is StepStatus.OPTIMAL else step.status
             step = step._replace(status=status, message=f"{step.message}; {note}" if step.message else note)
         self._v_prev = step.dq * (1.0 / span)
+        if self._observing:
+            self._remember(ctx, step.dq)
         return ServoStep(step, Z, dU, bounds, ctx)
+
+    def _remember(self, ctx: StepContext, dq: FloatArray) -> None:
+        """Keep this period's pixels (all N, NaN where not found) and camera twist for the estimators."""
+        uv, J = self._observed
+        self._previous = (np.array(uv, copy=True), J.dot(dq))
 
     def _brake(
         self, qa: FloatArray, vp: FloatArray, dt: float, tau: float, span: float, t0: float, reason: str
@@ -460,6 +541,10 @@ class ImageServo:
             message,
         )
         self._v_prev = dq / span
+        # No measurement: the target's motion is unknown from here (the estimators restart).
+        self._previous = None
+        if self.feedforward is not None:
+            self.feedforward.update(None, None)
         return ServoStep(step, np.zeros((0, n)), np.zeros(0), bounds, ctx)
 
     def __repr__(self) -> str:

@@ -16,7 +16,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from os import PathLike
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -26,6 +26,7 @@ from .bounds import motion_time
 from .camera import Camera
 from .controller import DEFAULT_LIMITS, ImageServo, ServoStep
 from .errors import DepthError, RangeError, ShapeError, TimingError
+from .estimation import DepthEstimator, TargetMotionEstimate
 from .limits import Limit
 from .measurement import MIN_DEPTH, Measurement, MeasurementSource, ProjectedPoints, marker_points_in_camera
 from .robot import Robot
@@ -42,18 +43,6 @@ Tau = float | Literal["measured"]
 #: Least budget [s] for the rest of a step (solve, bookkeeping) when tau is measured: the first
 #: step that meets a bound costs several times the unconstrained steps before it.
 _TAIL_FLOOR = 3e-4
-
-
-class TargetMotionEstimate(Protocol):
-    """Predicts the points' pixel motion over the next period not caused by the robot (feed-forward)."""
-
-    def predict(self, k: int, pixels: FloatArray) -> FloatArray:
-        """``(N, 2)`` predicted pixel motion [px] at step ``k`` from the measured ``pixels`` (N, 2)."""
-        ...
-
-    def reset(self) -> None:
-        """Forget state between runs."""
-        ...
 
 
 def _resolve_sequence(sequence: str | PathLike[str] | ArrayLike, max_steps: int | None) -> tuple[FloatArray, str]:
@@ -119,6 +108,7 @@ class _Log:
     lost: np.ndarray = field(init=False)
     slack: FloatArray = field(init=False)
     iterations: np.ndarray = field(init=False)
+    depths: FloatArray = field(init=False)
 
     def __post_init__(self) -> None:
         K = self.K
@@ -134,6 +124,7 @@ class _Log:
         self.lost = np.zeros(K, dtype=bool)
         self.slack = np.zeros(K)
         self.iterations = np.zeros(K, dtype=np.int64)
+        self.depths = np.full((K, self.n_pts), np.nan)
 
 
 @dataclass
@@ -228,13 +219,14 @@ def _loop(run: _Run, log: _Log) -> None:
         if uv is None:
             out = servo.brake(q, dt=d, tau=tau_est, reason=reason)
         else:
-            ff = None if run.feedforward is None else run.feedforward.predict(k, uv)
-            out = servo.step(q, uv, dt=d, tau=tau_est, depths=depths, jacobian=J, feedforward=ff, deadline=run.deadline)
+            out = servo.step(q, uv, dt=d, tau=tau_est, depths=depths, jacobian=J, deadline=run.deadline)
         step = out.step
         q = robot.integrate(q, step.dq)
         log.q[k] = q
         log.dq[k] = step.dq
         log.solve[k] = step.solve_time
+        if out.context.depths is not None and out.context.depths.shape[0] == log.depths.shape[1]:
+            log.depths[k] = out.context.depths
         log.status[k] = "predicted" if m.predicted and uv is not None else step.status.value
         log.active[k] = step.active_bounds
         log.slack[k] = step.slack
@@ -278,6 +270,7 @@ def _trace(run: _Run, log: _Log, params: dict[str, Any]) -> Trace:
         a_max=np.array(robot.a_max),
         slack=log.slack,
         iterations=log.iterations,
+        depths=log.depths,
     )
 
 
@@ -302,6 +295,7 @@ def simulate(
     interaction: Interaction = "current",
     target_depth: float | ArrayLike | None = None,
     deadline: float | None = None,
+    depth_estimator: DepthEstimator | None = None,
     max_steps: int | None = None,
 ) -> Trace:
     """Run the servo loop along a marker sequence.
@@ -329,8 +323,9 @@ def simulate(
     gain
         λ in ``dU = λ (target − pixels)``, > 0.
     depth
-        Depth in the interaction matrix: a fixed number [m] (0.5 reproduces the report) or
-        ``"true"`` (each point's depth as measured).
+        Depth in the interaction matrix: a fixed number [m] (0.5 reproduces the report), ``"true"``
+        (each point's depth as measured) or ``"estimated"`` (online, `qpservo.estimation.DepthEstimator`;
+        the trace records the estimates).
     q0
         Start configuration [rad]; default ``robot.home``. Must lie within the limits.
     marker_start
@@ -342,7 +337,7 @@ def simulate(
     measurement
         Measurement source; default `ProjectedPoints`.
     feedforward
-        Target motion estimate, cancelled by the step; default none.
+        A target-motion estimate (`qpservo.estimation`) whose prediction the step cancels; default none.
     limits, terms
         The servo's limits and objective terms (`ImageServo`); default velocity and position limits.
     interaction, target_depth
@@ -350,6 +345,8 @@ def simulate(
     deadline
         Time budget of each solve [s]; default None (no limit: runs with modelled tau are
         deterministic). With ``tau="measured"`` the default is what is left of the period.
+    depth_estimator
+        The estimator of ``depth="estimated"`` (default ``DepthEstimator(initial=0.5)``).
     max_steps
         Stop after this many steps (a whole number >= 1).
 
@@ -390,6 +387,7 @@ def simulate(
         interaction=interaction,
         target_depth=target_depth,
         deadline=deadline,
+        depth_estimator=depth_estimator,
         max_steps=max_steps,
     )
     log = _Log(run.poses.shape[0], robot.nq, robot.n, run.points.shape[0])
@@ -427,6 +425,7 @@ def _prepare(
     interaction: Interaction,
     target_depth: float | ArrayLike | None,
     deadline: float | None,
+    depth_estimator: DepthEstimator | None,
     max_steps: int | None,
 ) -> tuple[_Run, dict[str, Any]]:
     """Check the arguments and build the servo and the run."""
@@ -444,7 +443,8 @@ def _prepare(
     tau_model = 0.0 if measured_tau else as_finite_float(tau, "tau", units="s")  # type: ignore[arg-type]
     motion_time(d, tau_model)
     lam = positive_float(gain, "gain", what="a gain")
-    fixed_depth = check_depth(depth)
+    estimated_depth = isinstance(depth, str) and depth == "estimated"
+    fixed_depth = 0.0 if estimated_depth else check_depth(depth)
     q = robot.check_within_limits(robot.home if q0 is None else q0, name="q0").copy()
     if measurement is None:
         source: MeasurementSource = ProjectedPoints(camera)
@@ -452,15 +452,15 @@ def _prepare(
         source = measurement
     else:
         raise ShapeError(f"measurement: expected a source with measure() and reset() methods, got {measurement!r}")
-    if feedforward is not None and not (
-        callable(getattr(feedforward, "predict", None)) and callable(getattr(feedforward, "reset", None))
+    if feedforward is not None and not all(
+        callable(getattr(feedforward, name, None)) for name in ("update", "predict", "reset")
     ):
-        raise ShapeError(f"feedforward: expected an estimate with predict() and reset() methods, got {feedforward!r}")
+        raise ShapeError(
+            f"feedforward: expected a target-motion estimate with update(), predict() and reset(), got {feedforward!r}"
+        )
     if not callable(getattr(solver, "solve", None)) or not callable(getattr(solver, "reset", None)):
         raise ShapeError(f"solver: expected a step solver with solve() and reset() methods, got {solver!r}")
     source.reset()
-    if feedforward is not None:
-        feedforward.reset()
     R, t, _ = robot.camera_kinematics(q)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
@@ -495,6 +495,8 @@ def _prepare(
         terms=terms,
         interaction=interaction,
         target_depth=target_depth,
+        feedforward=feedforward,
+        depth_estimator=depth_estimator,
     )
     servo.reset()
     run_deadline: float | Literal["auto"] | None = deadline

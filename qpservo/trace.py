@@ -91,6 +91,9 @@ class Trace:
         ``(K,)`` the largest slack of the soft rows at each step [px].
     iterations
         ``(K,)`` backend iterations (0 where the backend was not called).
+    depths
+        ``(K, N)`` the depths the interaction matrix used at each step [m] (the estimates with
+        ``depth="estimated"``; NaN where the step had none).
     """
 
     t: FloatArray
@@ -115,6 +118,7 @@ class Trace:
     a_max: FloatArray | None = None
     slack: FloatArray | None = None
     iterations: np.ndarray | None = None
+    depths: FloatArray | None = None
 
     def __post_init__(self) -> None:
         n, K = self.dq.shape[1], self.dq.shape[0]
@@ -124,6 +128,8 @@ class Trace:
             object.__setattr__(self, "slack", np.zeros(K))
         if self.iterations is None:
             object.__setattr__(self, "iterations", np.zeros(K, dtype=np.int64))
+        if self.depths is None:
+            object.__setattr__(self, "depths", np.full(self.errors.shape, np.nan))
 
     @property
     def steps(self) -> int:

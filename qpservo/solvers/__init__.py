@@ -4,6 +4,8 @@
 - `DampedLeastSquares`: damped least squares, then saturation.
 - `QP`: qpservo's controller, a bounded least-squares QP on a real QP backend, exact by its KKT
   conditions (`qpservo.solvers.active_set`).
+- `Predictive`: the next N periods planned as one QP (model predictive control), the first step
+  applied; through `qpservo.ImageServo`, which hands it the whole period.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 from .backends import Backend, BackendResult, QPBackend, available_backends, make_backend
 from .base import Step, StepSolver, StepStatus, task_objective
 from .pinv import DampedLeastSquares, PseudoInverse, least_norm_step, saturate
+from .predictive import DEFAULT_HORIZON, Predictive
 from .problem import (
     LeastSquaresQP,
     LinearInequality,
@@ -23,12 +26,14 @@ from .problem import (
 from .qp import QP
 
 __all__ = [
+    "DEFAULT_HORIZON",
     "QP",
     "Backend",
     "BackendResult",
     "DampedLeastSquares",
     "LeastSquaresQP",
     "LinearInequality",
+    "Predictive",
     "PseudoInverse",
     "QPBackend",
     "QPProblem",

@@ -29,11 +29,11 @@ import numpy as np
 from .._validation import FloatArray, positive_float
 from ..bounds import Bounds, intersect
 from ..errors import RangeError
-from .base import CheckedSolver, Step, StepStatus, count_active
+from .base import CheckedSolver, Step, StepStatus, count_active, finish_step, safe_step
 from .linalg import ridge, spd_solve
 from .problem import LinearInequality, QuadraticTerm
 
-__all__ = ["DampedLeastSquares", "PseudoInverse", "least_norm_step", "saturate"]
+__all__ = ["DampedLeastSquares", "PseudoInverse", "fallback_step", "least_norm_step", "saturate"]
 
 Saturation = Literal["scale", "clip", "none"]
 _SATURATIONS = ("scale", "clip", "none")
@@ -268,3 +268,33 @@ class DampedLeastSquares(_SaturatedLeastSquares):
     def __repr__(self) -> str:
         extra = ", acceleration=True" if self.acceleration else ""
         return f"DampedLeastSquares(damping={self.damping!r}, saturation={self.saturation!r}{extra})"
+
+
+def fallback_step(
+    Z: FloatArray, dU: FloatArray, bounds: Bounds, status: StepStatus, why: str, t0: float, iterations: int = 0
+) -> Step:
+    """The step a solver gives when it cannot give its own: the least-norm step clipped into the box.
+
+    Parameters
+    ----------
+    Z, dU, bounds
+        The period's task and box.
+    status
+        ``fallback`` or ``deadline``.
+    why
+        What went wrong, for ``Step.message``.
+    t0
+        When the solve started (``time.perf_counter()``) [s].
+    iterations
+        Iterations spent before giving up.
+
+    Returns
+    -------
+    Step
+        Finite, inside ``bounds``, ``fallback=True``.
+    """
+    try:
+        dq = safe_step(bounds, least_norm_step(Z, dU))
+    except (np.linalg.LinAlgError, ValueError):  # pragma: no cover - lstsq does not fail on finite input
+        dq = safe_step(bounds)
+    return finish_step(Z, dU, bounds, dq, status, t0, fallback=True, iterations=iterations, message=why)

@@ -51,8 +51,8 @@ from ..errors import RangeError, SolverError, UnknownBackendError
 from .active_set import Solution, WorkingSet, polish, try_working_set, working_set_of
 from .backends import QPBackend, make_backend
 from .backends.base import as_answer
-from .base import CheckedSolver, Step, StepStatus, check_problem, count_active, finish_step, safe_step, task_objective
-from .pinv import least_norm_step
+from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step
+from .pinv import fallback_step
 from .problem import (
     LeastSquaresQP,
     LinearInequality,
@@ -424,21 +424,7 @@ class QP(CheckedSolver):
         log.warning("%s; falling back to the clipped least-norm step", why)
         self._last = None
         self._ws = None
-        try:
-            dq = safe_step(bounds, least_norm_step(Z, dU))
-        except (np.linalg.LinAlgError, ValueError):  # pragma: no cover - lstsq does not fail on finite input
-            dq = safe_step(bounds)
-        return Step(
-            dq,
-            status,
-            time.perf_counter() - t0,
-            task_objective(Z, dU, dq),
-            count_active(dq, bounds.lb, bounds.ub),
-            False,
-            True,
-            iterations,
-            why,
-        )
+        return fallback_step(Z, dU, bounds, status, why, t0, iterations)
 
     def reset(self) -> None:
         """Forget the warm start and the last active set, and drop the backend workspace."""

@@ -1,0 +1,371 @@
+"""Estimating what the servo cannot measure directly: the target's own image motion, and the depths.
+
+Each period the servo knows its own motion: the camera twist ``Δx = J dq`` it commanded last period,
+and hence the image motion it caused, ``L(s, Z) Δx``. What is left of the measured motion,
+
+    w_k = (s_k − s_{k−1}) − L(s_{k−1}, Z) J_{k−1} dq_{k−1},
+
+is the target's own motion seen in the image. A `TargetMotionEstimate` turns the ``w`` so far into a
+prediction of the next period's, which the servo cancels (``ImageServo(feedforward=...)``):
+`FiniteDifference` repeats the last one; `ConstantVelocityKalman` filters them with a
+constant-velocity model per point and axis. Both restart after a period without a measurement and
+after a jump.
+
+`DepthEstimator` estimates each point's depth from the same quantities (``depth="estimated"``).
+The translational part of the image motion scales with ``1/Z``: ``Δs − L_ω Δω = (1/Z) L_v¹ Δv + w``
+(``L_v¹`` the translational columns of L at unit depth), so a Kalman filter per point on the state
+``(1/Z, w_u, w_v)`` estimates the inverse depth together with the target's image velocity (a moving
+target would otherwise bias a static-scene estimate, such as Corke's recursive least squares); the
+depth is observable when the camera translates with some parallax (a correction, a jump).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
+from .errors import RangeError, ShapeError
+
+__all__ = ["ConstantVelocityKalman", "DepthEstimator", "FiniteDifference", "TargetMotionEstimate", "unexplained_motion"]
+
+
+@runtime_checkable
+class TargetMotionEstimate(Protocol):
+    """Predicts the points' image motion over the next period that the robot does not cause."""
+
+    def update(self, pixels: FloatArray | None, explained: FloatArray | None) -> None:
+        """Take this period's measurement.
+
+        Parameters
+        ----------
+        pixels
+            ``(N, 2)`` measured pixels [px] (NaN rows: not found), or None when nothing was measured.
+        explained
+            ``(N, 2)`` the image motion the robot's last step caused [px], or None at the start.
+        """
+        ...
+
+    def predict(self) -> FloatArray | None:
+        """``(N, 2)`` predicted target image motion over the next period [px], or None when unknown."""
+        ...
+
+    def reset(self) -> None:
+        """Forget everything (between runs)."""
+        ...
+
+
+_GATE = 16.0  # χ² with 2 degrees of freedom: beyond 4σ an innovation is a change of the target's motion
+
+
+def unexplained_motion(pixels: FloatArray, previous: FloatArray, explained: FloatArray) -> FloatArray:
+    """The target's own image motion over a period: ``(s_k − s_{k−1}) − explained``.
+
+    Parameters
+    ----------
+    pixels, previous
+        ``(N, 2)`` this period's and last period's pixels [px].
+    explained
+        ``(N, 2)`` the image motion the robot caused [px].
+
+    Returns
+    -------
+    ``(N, 2)`` array [px] (NaN where a point was not seen both times).
+    """
+    return np.asarray(pixels - previous - explained)
+
+
+def _measurement(
+    pixels: ArrayLike | None, explained: ArrayLike | None, n: int | None
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """An estimate's inputs checked: ``(pixels, explained)`` as (N, 2) arrays or None."""
+    uv = _check_points(pixels, "pixels", n)
+    if uv is None:
+        return None, None
+    return uv, _check_points(explained, "explained", uv.shape[0])
+
+
+def _check_points(pixels: ArrayLike | None, name: str, n: int | None) -> FloatArray | None:
+    if pixels is None:
+        return None
+    arr = as_float_array(pixels, name, (n, 2), units="[px]", finite=False)
+    if np.isinf(arr).any():
+        raise ShapeError(f"{name}: expected finite pixels [px] (NaN rows for points not found), got inf")
+    return arr
+
+
+class FiniteDifference:
+    """The next period's target image motion is the last period's: ``ŵ_{k+1} = w_k``.
+
+    Parameters
+    ----------
+    jump
+        A motion that differs from the last one by more than this [px] (any point, any axis) restarts
+        the estimate (a jump of the target, an outlier); > 0.
+    """
+
+    def __init__(self, *, jump: float = 50.0) -> None:
+        self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last measurement and motion."""
+        self._last: FloatArray | None = None
+        self._w: FloatArray | None = None
+        self._n: int | None = None
+
+    def update(self, pixels: ArrayLike | None, explained: ArrayLike | None) -> None:
+        """Take this period's pixels (N, 2) [px] and the robot's explained motion (N, 2) [px]."""
+        uv, ex = _measurement(pixels, explained, self._n)
+        if uv is None:
+            self.reset()
+            return
+        self._n = uv.shape[0]
+        if self._last is None or ex is None:
+            self._last, self._w = uv.copy(), None
+            return
+        w = unexplained_motion(uv, self._last, ex)
+        self._last = uv.copy()
+        if np.isnan(w).any() or (self._w is not None and float(np.abs(w - self._w).max()) > self.jump):
+            # A point not seen twice, or the motion changed by more than a jump: start again.
+            self._w = None
+            return
+        self._w = w
+
+    def predict(self) -> FloatArray | None:
+        """``(N, 2)`` the last motion [px], or None."""
+        return None if self._w is None else self._w.copy()
+
+    def __repr__(self) -> str:
+        return f"FiniteDifference(jump={self.jump!r})"
+
+
+class ConstantVelocityKalman:
+    """A Kalman filter of the target's image motion, per point and axis, at constant velocity.
+
+    Each channel's state is the pixel ``m`` and the target's image velocity ``u`` [px/period]: a period
+    moves the pixel by ``u`` plus the robot's own (known) motion, ``m_{k+1} = m_k + u_k + explained``;
+    ``m`` is measured with noise ``measurement_noise``, and ``u`` changes by a white acceleration of
+    standard deviation ``process_noise`` per period (``Q = q² [[1/4, 1/2], [1/2, 1]]``). Every channel
+    shares the same model, so one 2×2 covariance serves them all. The prediction is ``u``.
+
+    Parameters
+    ----------
+    process_noise
+        Standard deviation of the target's image acceleration [px/period²], > 0.
+    measurement_noise
+        Standard deviation of a pixel measurement [px], > 0.
+    jump
+        An innovation larger than this [px] restarts the filter (a jump, an outlier); > 0. The first
+        update after a start is not gated: it is what sets the velocity.
+    """
+
+    def __init__(self, *, process_noise: float = 1.0, measurement_noise: float = 0.5, jump: float = 50.0) -> None:
+        self.process_noise = positive_float(process_noise, "process_noise", what="a standard deviation", units="px")
+        self.measurement_noise = positive_float(
+            measurement_noise, "measurement_noise", what="a standard deviation", units="px"
+        )
+        self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
+        q = self.process_noise**2
+        self._Q = q * np.array([[0.25, 0.5], [0.5, 1.0]])
+        self._R = self.measurement_noise**2
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the state."""
+        self._m: FloatArray | None = None  # (2N,) target-induced positions
+        self._u: FloatArray | None = None  # (2N,) velocities [px/period]
+        self._P = np.zeros((2, 2))
+        self._updates = 0
+        self._n: int | None = None
+
+    def update(self, pixels: ArrayLike | None, explained: ArrayLike | None) -> None:
+        """Take this period's pixels (N, 2) [px] and the robot's explained motion (N, 2) [px]."""
+        uv, ex = _measurement(pixels, explained, self._n)
+        if uv is None:
+            self.reset()
+            return
+        self._n = uv.shape[0]
+        z = uv.ravel()
+        if np.isnan(z).any():
+            # A point not found: the filter restarts from the next full measurement.
+            self.reset()
+            self._n = uv.shape[0]
+            return
+        if self._m is None or ex is None or np.isnan(ex).any():
+            self._start(z)
+            return
+        assert self._u is not None
+        # The target-induced position moves by u; the robot's own motion moved the pixels by ex.
+        m_pred = self._m + self._u + ex.ravel()
+        F = np.array([[1.0, 1.0], [0.0, 1.0]])
+        P = F @ self._P @ F.T + self._Q
+        innovation = z - m_pred
+        if self._updates > 0 and float(np.abs(innovation).max()) > self.jump:
+            # The first update sets the velocity (any size); after that, a large surprise is a jump.
+            self._start(z)
+            return
+        S = P[0, 0] + self._R
+        K = P[:, 0] / S
+        self._m = m_pred + K[0] * innovation
+        self._u = self._u + K[1] * innovation
+        self._P = P - np.outer(K, P[0, :])
+        self._updates += 1
+
+    def _start(self, z: FloatArray) -> None:
+        self._m = z.copy()
+        self._u = np.zeros_like(z)
+        # Position known to the measurement noise; velocity unknown (up to ~100 px/period).
+        self._P = np.diag([self._R, 1e4])
+        self._updates = 0
+
+    def predict(self) -> FloatArray | None:
+        """``(N, 2)`` the estimated velocity [px/period], or None before the second measurement."""
+        if self._u is None or self._updates == 0 or self._n is None:
+            return None
+        return self._u.reshape(self._n, 2).copy()
+
+    @property
+    def velocity_variance(self) -> float:
+        """The filter's variance of the velocity estimate [px²/period²]."""
+        return float(self._P[1, 1])
+
+    def __repr__(self) -> str:
+        return (
+            f"ConstantVelocityKalman(process_noise={self.process_noise!r}, "
+            f"measurement_noise={self.measurement_noise!r}, jump={self.jump!r})"
+        )
+
+
+class DepthEstimator:
+    """Each point's depth from its image motion and the camera's own motion (``depth="estimated"``).
+
+    Per point, a Kalman filter on ``x = (θ, w_u, w_v)``: the inverse depth ``θ = 1/Z`` [1/m] and the
+    target's image velocity [px/period]. With the camera's twist over the last period ``Δx = (Δv, Δω)``
+    and the point's interaction matrix at the last pixels, ``L = [θ L_v¹, L_ω]``, the measurement is
+    ``y = Δs − L_ω Δω = θ (L_v¹ Δv) + w + noise``: linear in the state with a known, time-varying
+    matrix ``H = [L_v¹ Δv, I]``. ``θ`` follows a random walk (``depth_noise``), ``w`` another
+    (``motion_noise``).
+
+    Parameters
+    ----------
+    initial
+        Start depth [m], > 0 (a number, or one per point).
+    depth_noise
+        Random walk of ``θ`` per period [1/m], >= 0.
+    motion_noise
+        Random walk of the target's image velocity per period [px], > 0.
+    measurement_noise
+        Pixel noise [px], > 0.
+    min_depth, max_depth
+        The estimates are kept within these [m].
+    """
+
+    def __init__(
+        self,
+        initial: float | ArrayLike = 0.5,
+        *,
+        depth_noise: float = 0.005,
+        motion_noise: float = 2.0,
+        measurement_noise: float = 0.5,
+        min_depth: float = 0.05,
+        max_depth: float = 20.0,
+    ) -> None:
+        init = np.asarray(initial, dtype=float)
+        if not np.isfinite(init).all() or (init <= 0.0).any():
+            raise RangeError(f"initial: expected depths > 0 m, got {init.tolist()}")
+        self.initial = init
+        self.depth_noise = as_finite_float(depth_noise, "depth_noise", units="1/m")
+        if self.depth_noise < 0.0:
+            raise RangeError(f"depth_noise: expected a standard deviation >= 0 [1/m], got {self.depth_noise}")
+        self.motion_noise = positive_float(motion_noise, "motion_noise", what="a standard deviation", units="px")
+        self.measurement_noise = positive_float(
+            measurement_noise, "measurement_noise", what="a standard deviation", units="px"
+        )
+        self.jump_variance = 1e4  # [px²]: the target's motion after a surprise is unknown (±100 px/period)
+        self.min_depth = positive_float(min_depth, "min_depth", what="a depth", units="m")
+        self.max_depth = positive_float(max_depth, "max_depth", what="a depth", units="m")
+        if self.max_depth <= self.min_depth:
+            raise RangeError(f"max_depth: expected more than min_depth = {self.min_depth} m, got {self.max_depth}")
+        self._n: int | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial depths; target motion unknown."""
+        self._x: FloatArray | None = None  # (N, 3)
+        self._P: FloatArray | None = None  # (N, 3, 3)
+
+    def _init(self, n: int) -> None:
+        z0 = np.broadcast_to(self.initial, (n,)).astype(float)
+        self._n = n
+        self._x = np.zeros((n, 3))
+        self._x[:, 0] = 1.0 / z0
+        # The start guess is a guess: an inverse depth uncertain by about half its value.
+        self._P = np.zeros((n, 3, 3))
+        self._P[:, 0, 0] = (0.5 / z0) ** 2
+        self._P[:, 1, 1] = self._P[:, 2, 2] = 100.0
+
+    @property
+    def depths(self) -> FloatArray | None:
+        """``(N,)`` the current depth estimates [m] (None before the first measurement)."""
+        if self._x is None:
+            return None
+        return np.asarray(np.clip(1.0 / np.maximum(self._x[:, 0], 1e-12), self.min_depth, self.max_depth))
+
+    def depths_for(self, n: int) -> FloatArray:
+        """``(n,)`` the current estimates, starting the filter at the initial depths if needed."""
+        if self._x is None or self._n != n:
+            self._init(n)
+        d = self.depths
+        assert d is not None
+        return d
+
+    def update(self, previous: FloatArray, pixels: FloatArray, twist: FloatArray, camera: object) -> None:
+        """Take a period's image motion and the camera's own motion.
+
+        Parameters
+        ----------
+        previous, pixels
+            ``(N, 2)`` last period's and this period's pixels [px] (NaN rows are skipped).
+        twist
+            ``(6,)`` the camera's displacement over the period ``J dq`` (v [m], ω [rad]), optical frame.
+        camera
+            The camera (`qpservo.Camera`) whose intrinsics map the motion to pixels.
+        """
+        from .camera import point_interaction
+
+        n = pixels.shape[0]
+        if self._x is None or self._n != n:
+            self._init(n)
+        assert self._x is not None and self._P is not None
+        fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy  # type: ignore[attr-defined]
+        ok = np.isfinite(previous).all(axis=1) & np.isfinite(pixels).all(axis=1)
+        if not ok.any():
+            return
+        L1 = point_interaction(fx, fy, cx, cy, previous[ok], np.ones(int(ok.sum())))  # at unit depth
+        Lv = L1[:, :3].dot(twist[:3]).reshape(-1, 2)  # θ's coefficient per axis
+        Lw = L1[:, 3:].dot(twist[3:]).reshape(-1, 2)  # the rotation's motion
+        y = (pixels[ok] - previous[ok]) - Lw
+        Q = np.diag([self.depth_noise**2, self.motion_noise**2, self.motion_noise**2])
+        R = self.measurement_noise**2 * 2.0 * np.eye(2)  # a difference of two noisy pixels
+        for j, i in enumerate(np.flatnonzero(ok)):
+            x, P = self._x[i], self._P[i] + Q
+            H = np.array([[Lv[j, 0], 1.0, 0.0], [Lv[j, 1], 0.0, 1.0]])
+            S = H @ P @ H.T + R
+            r = y[j] - H @ x
+            if float(r @ np.linalg.solve(S, r)) > _GATE:
+                # A surprise this large is the target changing its motion (a corner, a stop), not its
+                # depth: let the motion take it (its variance reopened), so the depth is not dragged.
+                P[1, 1] += self.jump_variance
+                P[2, 2] += self.jump_variance
+                S = H @ P @ H.T + R
+            K = np.linalg.solve(S, H @ P).T
+            x = x + K @ (y[j] - H @ x)
+            P = (np.eye(3) - K @ H) @ P
+            x[0] = min(max(x[0], 1.0 / self.max_depth), 1.0 / self.min_depth)
+            self._x[i], self._P[i] = x, 0.5 * (P + P.T)
+
+    def __repr__(self) -> str:
+        return f"DepthEstimator(initial={self.initial.tolist()!r}, depth_noise={self.depth_noise!r})"

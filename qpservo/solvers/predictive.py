@@ -1,0 +1,585 @@
+"""A predictive step: the joint steps of the next N periods planned together, the first one applied.
+
+Over the horizon the image model is ``s_{j+1} = s_j + Z dq_j + ŝ`` (``Z`` held at its current value,
+``ŝ`` the target's predicted image motion per period, constant: what a constant-velocity estimate
+predicts). The error after stage ``j`` is ``e_{j+1} = e_0 − (j+1) ŝ − Z D_j`` with ``D_j`` the joint
+displacement after ``j + 1`` steps, and the cost asks it to follow the servo's own reference,
+``e_{j+1} → (1 − λ)^{j+1} e_0`` (with ``λ = 1``, zero at every stage; with ``N = 1`` this is exactly
+the one-step QP).
+
+The variables are the step changes ``Δ_j = dq_j − dq_{j−1}`` (``dq_{−1}`` the last period's step), so
+that the acceleration limits, the constraints that bind most on a real arm, are simple bounds: the
+condensed problem has ``n N`` variables, a dense least-squares matrix ``(2M N, n N)``, and rows only
+where a velocity, position or braking limit can bind within the horizon (most periods: none).
+The first stage carries the servo's own box (every limit, exactly, braking included) and its rows
+(the field of view); later stages carry the velocity box, the acceleration box, the position limits
+and, with braking, a linear inner bound of the viability condition ``v <= sqrt(2 a d)`` (the chord
+through zero and the largest distance the horizon can reach). Optionally, later stages keep the
+predicted pixels in the image too (soft rows).
+
+The problem is solved by `qpservo.solvers.QP` (so every backend, the exact active-set polish and the
+safe fallbacks apply), warm-started from the last period's solution shifted by one stage.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import numpy as np
+
+from .._validation import FloatArray, as_finite_float, positive_float
+from ..bounds import Bounds
+from ..errors import QpservoError, RangeError, SolverError
+from .backends import QPBackend, make_backend
+from .backends.base import as_answer
+from .base import CheckedSolver, Step, StepStatus, finish_step
+from .pinv import fallback_step
+from .problem import LinearInequality, QPProblem, QuadraticTerm
+from .qp import QP
+
+__all__ = ["DEFAULT_DECAY", "DEFAULT_HORIZON", "DEFAULT_MOVES", "Predictive", "check_horizon", "check_moves"]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_HORIZON = 10
+"""Default number of planned periods (see ``docs/tracking.md`` for how it was chosen)."""
+
+HORIZON_LIMIT_WEIGHT = 1e2
+"""Weight of the later stages' limit slacks [per rad²], relative to the Hessian's mean diagonal."""
+
+DEFAULT_MOVES = 5
+"""Default free moves over the horizon (see ``docs/tracking.md``)."""
+
+DEFAULT_DECAY = 0.6
+"""Default decay per stage of the predicted target motion (see ``docs/tracking.md``)."""
+
+
+_NO_ROWS: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+
+def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
+    """Empty ``G`` (0, total) and ``h`` (0,), made once per size (empty: nothing can change them)."""
+    G, h = np.zeros((0, total)), np.zeros(0)
+    _NO_ROWS[total] = (G, h)
+    return G, h
+
+
+def check_horizon(horizon: object) -> int:
+    """A horizon: a whole number of periods >= 1 (an int; not a bool or a float)."""
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)):
+        raise RangeError(f"horizon: expected a whole number of periods >= 1, got {horizon!r}")
+    h = int(horizon)
+    if h < 1:
+        raise RangeError(f"horizon: expected a whole number of periods >= 1, got {h}")
+    return h
+
+
+def check_moves(moves: object, horizon: int) -> int:
+    """Free moves: a whole number in ``[1, horizon]``, or None for ``horizon`` (every stage free)."""
+    if moves is None:
+        return horizon
+    if isinstance(moves, bool) or not isinstance(moves, (int, np.integer)):
+        raise RangeError(
+            f"moves: expected a whole number of free moves in [1, horizon = {horizon}] or None, got {moves!r}"
+        )
+    m = int(moves)
+    if not 1 <= m <= horizon:
+        raise RangeError(f"moves: expected a whole number of free moves in [1, horizon = {horizon}] or None, got {m}")
+    return m
+
+
+class _Structure:
+    """The parts of the condensed problem that depend only on the horizon, the moves and the decay.
+
+    Stage 0 is a block of its own (its step is the one applied, in the servo's box); stages
+    ``1..N−1`` are split into ``moves − 1`` contiguous blocks, shorter first, each with one step
+    change ``u_b`` held over its stages (``Δ_j = u_{b(j)}``: a constant acceleration per block).
+    """
+
+    def __init__(self, N: int, decay: float, moves: int) -> None:
+        j = np.arange(N)
+        if moves >= N:
+            block = j.copy()
+        else:
+            sizes = np.full(moves - 1, (N - 1) // (moves - 1))
+            sizes[len(sizes) - (N - 1) % (moves - 1) :] += 1
+            block = np.concatenate(([0], np.repeat(np.arange(1, moves), sizes)))
+        self.blocks = int(block[-1]) + 1
+        E = np.zeros((N, self.blocks))
+        E[j, block] = 1.0
+        lower = (j[:, None] >= j[None, :]).astype(float)
+        C2 = lower * (j[:, None] - j[None, :] + 1)
+        self.C1 = lower.dot(E)  # dq_j = dq_{-1} + Σ_b C1[j,b] u_b
+        self.C2 = C2.dot(E)  # D_j = (j+1) dq_{-1} + Σ_b C2[j,b] u_b: the displacement after j + 1 steps
+        self.K = self.C2.T.dot(self.C2)  # H = K ⊗ ZᵀZ
+        self.count = (j + 1).astype(float)
+        self.travel = np.cumsum(decay**j)  # the target's travel after j + 1 periods, in units of ŝ
+        starts = np.flatnonzero(np.diff(np.concatenate(([-1], block))))
+        self.shift = block[np.minimum(starts + 1, N - 1)]  # block b's value next period: old block
+
+
+class Predictive(CheckedSolver):
+    """Receding-horizon (model predictive) step: N periods planned as one QP, the first applied.
+
+    Used through `qpservo.ImageServo`, which hands it the whole period (`solve_period`): the
+    pixels, the target, the predicted target motion (``ImageServo(feedforward=...)``), the last
+    velocity and the servo's limits. Called as a plain step solver (``solve(Z, dU, bounds)``), it
+    is the one-step QP (`QP` on the same backend).
+
+    Parameters
+    ----------
+    horizon
+        N, the number of planned periods, a whole number >= 1 (1: the one-step QP).
+    backend
+        The QP backend: ``"daqp"``, ``"proxqp"``, ``"osqp"``, a qpsolvers name or a `QPBackend`.
+    decay
+        The predicted target motion per period decays by this factor per stage, in (0, 1]: 1 holds
+        the feed-forward constant over the horizon (constant velocity); less hedges against the
+        target stopping (the sequences' marker moves along straight segments and stops at corners).
+    moves
+        Free moves over the horizon (move blocking), in ``[1, horizon]``, None for one per stage, or
+        ``"auto"`` (default) for ``min(DEFAULT_MOVES, horizon)``:
+        stage 0 is free (it is applied), the later stages share ``moves − 1`` step changes, each held
+        over a block of stages (a constant acceleration per block). Fewer variables (``n·moves``
+        instead of ``n·N``) make the QP cheaper; see ``docs/tracking.md`` for what it costs.
+    field_of_view
+        Keep the predicted pixels of later stages inside the image too (soft rows, with the margin and
+        weight of the servo's `qpservo.limits.FieldOfView`; needs that limit). The first stage always
+        has the servo's own field-of-view rows.
+    regularization
+        Relative weight of ``½ρ‖Δ‖²`` on the step changes (ρ = this × the mean diagonal of the
+        Hessian), > 0: it makes the Hessian positive definite (``Z`` has fewer rows than joints).
+    tolerance
+        Backend tolerance, > 0.
+    strict
+        Raise `SolverError` instead of falling back.
+
+    Notes
+    -----
+    Limits the planner knows (`VelocityLimit`, `AccelerationLimit`, `PositionLimit`,
+    `FieldOfView`) shape every stage; any other limit (`JointDamper`, a limit of the user's) binds
+    the first stage, the one applied, through the servo's box. The applied step is always inside
+    the servo's box, whatever the backend returns.
+    """
+
+    def __init__(
+        self,
+        horizon: int = DEFAULT_HORIZON,
+        backend: str | QPBackend = "daqp",
+        *,
+        decay: float = DEFAULT_DECAY,
+        moves: int | Literal["auto"] | None = "auto",
+        field_of_view: bool = False,
+        regularization: float = 1e-9,
+        tolerance: float = 1e-9,
+        strict: bool = False,
+    ) -> None:
+        self.horizon = check_horizon(horizon)
+        d = as_finite_float(decay, "decay")
+        if not 0.0 < d <= 1.0:
+            raise RangeError(f"decay: expected a factor per period in (0, 1], got {d}")
+        self.decay = d
+        self.regularization = positive_float(regularization, "regularization", what="a relative weight")
+        self.tolerance = positive_float(tolerance, "tolerance", what="a tolerance")
+        self.one_step = QP(backend, tolerance=self.tolerance, strict=strict)
+        if isinstance(backend, str):
+            self.backend: QPBackend = make_backend(backend, tolerance=self.tolerance)
+        else:
+            self.backend = backend
+        self.backend_name = self.one_step.backend_name
+        self.name = f"mpc-{self.backend_name}"
+        self.field_of_view = bool(field_of_view)
+        self.strict = bool(strict)
+        self.moves = min(DEFAULT_MOVES, self.horizon) if moves == "auto" else check_moves(moves, self.horizon)
+        self._structure = _Structure(self.horizon, self.decay, self.moves)
+        self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
+        self._known: tuple[int, tuple[Any, Any, Any, Any]] | None = None  # the limits the planner knows
+        self._capacity = 0  # rows of the last problem (padded), and its variables
+        self._total = 0
+
+    # -- the plain solver interface: the one-step QP ----------------------------------------------
+    def solve_trusted(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        constraints: Sequence[LinearInequality],
+        terms: Sequence[QuadraticTerm],
+        deadline: float | None,
+    ) -> Step:
+        """The one-step QP (there is no period to plan from: no pixels, target or last velocity)."""
+        self._last = None
+        return self.one_step.solve_trusted(Z, dU, bounds, constraints, terms, deadline)
+
+    # -- the period ------------------------------------------------------------------------------
+    def solve_period(
+        self,
+        context: Any,
+        dU: FloatArray,
+        bounds: Bounds,
+        constraints: Sequence[LinearInequality],
+        terms: Sequence[QuadraticTerm],
+        *,
+        limits: Sequence[Any],
+        gain: float,
+        deadline: float | None,
+    ) -> Step:
+        """The first step of the plan over the horizon.
+
+        Parameters
+        ----------
+        context
+            The period's `qpservo.limits.StepContext` (pixels, target, ``Z``, predicted target
+            motion, ``v_prev``, the robot).
+        dU
+            ``(2M,)`` the one-step task's error [px] (for the step's objective and the fallback).
+        bounds
+            The servo's box on this period's step [rad] (every limit, braking included).
+        constraints, terms
+            The servo's rows and terms on this period's step.
+        limits
+            The servo's limits, which shape the later stages.
+        gain
+            λ, the servo's gain: the reference decays as ``(1 − λ)^j``.
+        deadline
+            Time budget [s] or None.
+
+        Returns
+        -------
+        Step
+            ``dq`` always inside ``bounds``; status ``optimal``, or ``fallback`` / ``deadline`` with
+            the clipped least-norm step of the one-step task when the horizon's solve failed.
+        """
+        t0 = time.perf_counter()
+        Z = context.Z
+        if Z is None or context.pixels is None or context.target is None:
+            return self.solve_trusted(Z, dU, bounds, constraints, terms, deadline)
+        n = Z.shape[1]
+        try:
+            problem = self.build_period(context, bounds, constraints, terms, limits=limits, gain=gain)
+        except QpservoError:
+            raise  # a planner the servo's limits cannot serve (field_of_view without FieldOfView): say so
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:  # pragma: no cover - defensive
+            log.exception("predictive step: building the horizon failed")
+            return self._fallback(Z, dU, bounds, None, StepStatus.FALLBACK, f"building the horizon failed: {exc}", t0)
+        warm = self._shifted(problem.nx, n)
+        budget = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
+        name = getattr(self.backend, "name", type(self.backend).__name__)
+        try:
+            result = self.backend.solve(problem, x0=warm, time_limit=budget)
+            x, ok, status, iterations = (
+                as_answer(result.x, problem.nx),
+                bool(result.ok),
+                result.status,
+                result.iterations,
+            )
+        except Exception as exc:  # a backend of the user's may raise: it must not stop the loop
+            self.backend.reset()
+            return self._fallback(
+                Z, dU, bounds, problem, StepStatus.FALLBACK, f"{name} raised {type(exc).__name__}: {exc}", t0
+            )
+        if deadline is not None and time.perf_counter() - t0 > deadline:
+            self.backend.reset()
+            why = f"{name} missed the deadline of {deadline * 1e3:.3g} ms ({status})"
+            return self._fallback(Z, dU, bounds, problem, StepStatus.DEADLINE, why, t0, int(iterations))
+        if x is None or not ok:
+            why = f"{name} failed: {status}" if x is not None or result.x is None else f"{name}: non-finite answer"
+            return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
+        self._last = x
+        p = context.v_prev * (context.dt - context.tau)
+        dq = np.minimum(np.maximum(x[:n] + p, bounds.lb), bounds.ub)
+        slack = max(float(x[problem.n :].max()), 0.0) if problem.nx > problem.n else 0.0
+        return finish_step(Z, dU, bounds, dq, StepStatus.OPTIMAL, t0, iterations=int(iterations), slack=slack)
+
+    def _shifted(self, nx: int, n: int) -> FloatArray | None:
+        """The last plan moved one stage on (each block takes the value of the block it moves into)."""
+        last = self._last
+        if last is None or last.shape[0] != nx:
+            return None
+        x = last.copy()
+        length = self._structure.blocks * n
+        x[:length] = last[:length].reshape(-1, n)[self._structure.shift].ravel()
+        return x
+
+    def _fallback(
+        self,
+        Z: FloatArray,
+        dU: FloatArray,
+        bounds: Bounds,
+        problem: QPProblem | None,
+        status: StepStatus,
+        why: str,
+        t0: float,
+        iterations: int = 0,
+    ) -> Step:
+        if self.strict:
+            raise SolverError(f"horizon: {why}", problem=problem)
+        log.warning("predictive step: %s; falling back to the clipped least-norm step", why)
+        self._last = None
+        return fallback_step(Z, dU, bounds, status, f"horizon: {why}", t0, iterations)
+
+    def target_travel(self, context: Any) -> FloatArray:
+        """The target's predicted image motion after ``1..N`` periods, ``(N, 2M)`` [px].
+
+        The period's feed-forward ``ŝ`` (``context.feedforward``, per period) decaying by ``decay``
+        per stage: row ``j`` is ``(1 + decay + … + decay^j) ŝ``; zeros without one (the target
+        assumed still). Override it for another motion model (a preview of the true path, say).
+        """
+        ff = context.feedforward
+        if ff is None:
+            return np.zeros((self.horizon, context.Z.shape[0]))
+        return np.outer(self._structure.travel, ff.ravel())
+
+    def build_period(
+        self,
+        context: Any,
+        bounds: Bounds,
+        constraints: Sequence[LinearInequality] = (),
+        terms: Sequence[QuadraticTerm] = (),
+        *,
+        limits: Sequence[Any] = (),
+        gain: float = 1.0,
+    ) -> QPProblem:
+        """The condensed QP of a period, in the moves ``u`` (and one slack per soft row set).
+
+        Parameters
+        ----------
+        context, bounds, constraints, terms, limits, gain
+            As `solve_period`.
+
+        Returns
+        -------
+        QPProblem
+            ``min ½ xᵀHx + fᵀx`` over ``x = (u_0 … u_{B−1}, σ)``, divided through by ``scale``; the
+            applied step is ``dq_0 = v_prev (dt − tau) + u_0``.
+        """
+        st = self._structure
+        N = self.horizon
+        nb = st.blocks
+        ctx = context
+        Z = ctx.Z
+        m2, n = Z.shape
+        nx = nb * n
+        robot = ctx.robot
+        dt = ctx.dt
+        span = dt - ctx.tau
+        p = ctx.v_prev * span  # the last step, continued
+        e0 = (ctx.target - ctx.pixels).ravel()
+
+        # Task: stage j's error ‖Σ_b C2[j,b] Z u_b − b_j‖², b_j = r_j e0 − travel_j − (j+1) Z p.
+        travel = self.target_travel(ctx)
+        Zp = Z.dot(p)
+        if gain == 1.0:
+            Bm = e0 - travel - np.outer(st.count, Zp)  # (N, 2M)
+        else:
+            reference = 1.0 - (1.0 - gain) ** st.count  # the share of e0 removed after j + 1 steps
+            Bm = np.outer(reference, e0) - travel - np.outer(st.count, Zp)
+        ZtZ = Z.T.dot(Z)
+        H = (st.K[:, None, :, None] * ZtZ[None, :, None, :]).reshape(nx, nx)
+        f = -(Z.T.dot(Bm.T).dot(st.C2)).T.ravel()  # −Aᵀb: block b is −Zᵀ Σ_j C2[j,b] b_j
+
+        velocity, accel, position, fov = self._limits_known(limits)
+        inf = math.inf
+        V = robot.limits.v_max * (velocity.scale * span) if velocity is not None else np.full(n, inf)
+        A = robot.a_max * (accel.scale * dt * span) if accel is not None else 2.0 * V
+        lo0, hi0 = bounds.lb, bounds.ub
+        lb = np.empty((nb, n))
+        ub = np.empty((nb, n))
+        lb[0], ub[0] = lo0 - p, hi0 - p
+        lb[1:], ub[1:] = -A, A
+
+        G_parts: list[FloatArray] = []
+        h_parts: list[FloatArray] = []
+        if N > 1 and (velocity is not None or position is not None):
+            self._limit_rows(ctx, st, p, V, A, lo0, hi0, velocity, position, G_parts, h_parts)
+
+        # Soft row sets, one slack each. The later stages' limits are soft (a plan that cannot keep
+        # every limit must still give a step: the applied one is kept safe by the servo's box).
+        scale = max(float(np.trace(H)) / nx, 1.0)
+        soft: list[tuple[FloatArray, FloatArray, float]] = []
+        if G_parts:
+            soft.append((np.vstack(G_parts), np.concatenate(h_parts), HORIZON_LIMIT_WEIGHT * scale))
+        hard: list[tuple[FloatArray, FloatArray]] = []
+        for c in constraints:
+            G = np.zeros((c.G.shape[0], nx))
+            G[:, :n] = c.G
+            h = c.h - c.G.dot(p)
+            if c.soft:
+                soft.append((G, h, c.weight))
+            else:
+                hard.append((G, h))
+        if self.field_of_view and N > 1:
+            if fov is None:
+                raise RangeError("field_of_view: Predictive(field_of_view=True) needs a FieldOfView limit on the servo")
+            top, bottom = fov._limits(ctx.camera, m2 // 2)
+            # Stage j's pixels (j >= 1): s0 + travel_j + (j+1) Z p + Σ_b C2[j,b] Z u_b.
+            pred = (st.C2[1:, None, :, None] * Z[None, :, None, :]).reshape((N - 1) * m2, nx)
+            offset = (ctx.pixels.ravel() + travel[1:] + np.outer(st.count[1:], Zp)).ravel()
+            limits_hi = np.tile(top, N - 1)
+            limits_lo = np.tile(bottom, N - 1)
+            soft.append(
+                (np.vstack((pred, -pred)), np.concatenate((limits_hi - offset, offset - limits_lo)), fov.weight)
+            )
+        for t in terms:
+            P = np.asarray(t.P)
+            if P.ndim == 1:
+                H[:n, :n] += np.diag(P)
+                f[:n] += t.r + P * p
+            else:
+                H[:n, :n] += P
+                f[:n] += t.r + P.dot(p)
+
+        inv = 1.0 / scale
+        ns = len(soft)
+        total = nx + ns
+        ridge = self.regularization
+        if ns == 0:
+            H *= inv
+            H.flat[:: nx + 1] += ridge
+            Hs, fs, lbs, ubs = H, f * inv, lb.ravel(), ub.ravel()
+        else:
+            Hs = np.zeros((total, total))
+            Hs[:nx, :nx] = H
+            Hs *= inv
+            Hs.flat[:: total + 1] += ridge
+            fs = np.zeros(total)
+            fs[:nx] = f * inv
+            lbs = np.concatenate((lb.ravel(), np.zeros(ns)))
+            ubs = np.concatenate((ub.ravel(), np.full(ns, inf)))
+        rows = [G for G, _ in hard] + [G for G, _, _ in soft]
+        if rows:
+            # Rows padded with empty ones (0 <= 1) up to a capacity that only grows: the problem keeps
+            # its shape from period to period, so the backend updates its workspace instead of
+            # setting it up afresh.
+            m = sum(G.shape[0] for G in rows)
+            if m > self._capacity or total != self._total:
+                self._capacity = max(m, 2 * self._capacity if total == self._total else 0, 8)
+                self._total = total
+            Gs = np.zeros((self._capacity, total))
+            r = 0
+            for i, G in enumerate(rows):
+                Gs[r : r + G.shape[0], :nx] = G
+                j = i - len(hard)
+                if j >= 0:
+                    # Soft set j: G x <= h + σ_j, σ_j >= 0, with ½ weight σ_j² in the cost.
+                    Gs[r : r + G.shape[0], nx + j] = -1.0
+                    Hs[nx + j, nx + j] += soft[j][2] * inv
+                r += G.shape[0]
+            hs = np.ones(self._capacity)
+            hs[:m] = np.concatenate([h for _, h in hard] + [h for _, h, _ in soft])
+        elif self._capacity and total == self._total:
+            Gs, hs = np.zeros((self._capacity, total)), np.ones(self._capacity)
+        else:
+            Gs, hs = _NO_ROWS[total] if total in _NO_ROWS else _no_rows(total)
+        return QPProblem(Hs, fs, lbs, ubs, Gs, hs, ridge, scale, nx)
+
+    def _limits_known(self, limits: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
+        """The servo's velocity, acceleration, position and field-of-view limits (or None), cached."""
+        known = self._known
+        if known is not None and known[0] == id(limits):
+            return known[1]
+        from ..limits import AccelerationLimit, FieldOfView, PositionLimit, VelocityLimit
+
+        found = tuple(
+            next((lim for lim in limits if isinstance(lim, kind)), None)
+            for kind in (VelocityLimit, AccelerationLimit, PositionLimit, FieldOfView)
+        )
+        self._known = (id(limits), found)  # type: ignore[assignment]
+        return found  # type: ignore[return-value]
+
+    def _limit_rows(
+        self,
+        ctx: Any,
+        st: _Structure,
+        p: FloatArray,
+        V: FloatArray,
+        A: FloatArray,
+        lo0: FloatArray,
+        hi0: FloatArray,
+        velocity: Any,
+        position: Any,
+        G_parts: list[FloatArray],
+        h_parts: list[FloatArray],
+    ) -> None:
+        """The later stages' velocity, position and braking rows, only where a stage can reach them."""
+        nb = st.blocks
+        n = p.shape[0]
+        nx = nb * n
+        span = ctx.dt - ctx.tau
+
+        def add(coef: FloatArray, sign: float, stage: np.ndarray, joint: np.ndarray, h: FloatArray) -> None:
+            G = np.zeros((stage.size, nb, n))
+            G[np.arange(stage.size), :, joint] = sign * coef
+            G_parts.append(G.reshape(stage.size, nx))
+            h_parts.append(h)
+
+        # How far each stage can go (per joint): its step within [lo_j, hi_j] (a superset with blocks).
+        with np.errstate(invalid="ignore"):
+            grow = np.where(st.count[:, None] == 1.0, 0.0, (st.count[:, None] - 1.0) * A)  # 0 · inf is 0
+        hi = np.minimum(V, hi0 + grow)
+        lo = np.maximum(-V, lo0 - grow)
+        if velocity is not None and ((hi0 + grow[-1] > V).any() or (lo0 - grow[-1] < -V).any()):
+            # Velocity: |dq_j| <= V where stage j can reach it.
+            for sign, reach in ((1.0, hi0 + grow[1:] > V), (-1.0, lo0 - grow[1:] < -V)):
+                s, k = np.nonzero(reach)
+                if s.size:
+                    s = s + 1
+                    add(st.C1[s], sign, s, k, V[k] - sign * p[k])
+        if position is None:
+            return
+        below, above = ctx.robot.position_margins(ctx.q)
+        cum_hi = np.cumsum(hi, axis=0)
+        cum_lo = np.cumsum(lo, axis=0)
+        a_max = ctx.robot.a_max
+        braking = position.braking and np.isfinite(a_max).all()
+        if braking:
+            # The farthest the horizon gets from each limit, and the chord slope κ of v <= sqrt(2 a d).
+            kappa_hi = np.sqrt(2.0 * a_max / np.maximum(above + np.maximum(-cum_lo[-1], 0.0), 1e-9)) * span
+            kappa_lo = np.sqrt(2.0 * a_max / np.maximum(below + np.maximum(cum_hi[-1], 0.0), 1e-9)) * span
+            with np.errstate(invalid="ignore"):
+                brake_hi = np.isfinite(above) & (hi[1:] > kappa_hi * (above - cum_hi[1:]))
+                brake_lo = np.isfinite(below) & (-lo[1:] > kappa_lo * (below + cum_lo[1:]))
+            if not (brake_hi.any() or brake_lo.any() or (cum_hi[-1] > above).any() or (cum_lo[-1] < -below).any()):
+                return
+        elif not ((cum_hi[-1] > above).any() or (cum_lo[-1] < -below).any()):
+            return
+        # Positions: q + D_j within the limits where stage j can reach them.
+        s, k = np.nonzero(cum_hi[1:] > above)
+        if s.size:
+            s = s + 1
+            add(st.C2[s], 1.0, s, k, above[k] - st.count[s] * p[k])
+        s, k = np.nonzero(cum_lo[1:] < -below)
+        if s.size:
+            s = s + 1
+            add(st.C2[s], -1.0, s, k, below[k] + st.count[s] * p[k])
+        if braking:
+            # Braking: v_j <= κ d_j, a linear inner bound of v <= sqrt(2 a d) on the distances reached.
+            for sign, margin, kappa, binds in ((1.0, above, kappa_hi, brake_hi), (-1.0, below, kappa_lo, brake_lo)):
+                s, k = np.nonzero(binds)
+                if s.size:
+                    s = s + 1
+                    kk = kappa[k]
+                    add(
+                        st.C1[s] + kk[:, None] * st.C2[s],
+                        sign,
+                        s,
+                        k,
+                        kk * margin[k] - sign * p[k] * (1.0 + kk * st.count[s]),
+                    )
+
+    def reset(self) -> None:
+        """Forget the plan (the warm start) and the backend workspaces."""
+        self._last = None
+        self._capacity = self._total = 0
+        self.backend.reset()
+        self.one_step.reset()
+
+    def __repr__(self) -> str:
+        return (
+            f"Predictive(horizon={self.horizon!r}, backend={self.backend_name!r}, decay={self.decay!r}, "
+            f"field_of_view={self.field_of_view!r})"
+        )

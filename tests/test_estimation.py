@@ -1,0 +1,216 @@
+"""qpservo.estimation: target-motion estimates and online depth, alone and in closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qpservo import pa10, pa10_camera, simulate
+from qpservo.camera import point_interaction
+from qpservo.errors import NonFiniteError, RangeError, ShapeError
+from qpservo.estimation import ConstantVelocityKalman, DepthEstimator, FiniteDifference, unexplained_motion
+from qpservo.measurement import marker_points_in_camera
+from qpservo.sequences import MARKER_START, load_sequence, marker_points
+from qpservo.solvers import QP
+
+ROBOT, CAMERA = pa10(), pa10_camera()
+
+
+# -- target-motion estimates on synthetic pixel streams ------------------------------------------
+@pytest.mark.parametrize("estimate", [FiniteDifference(), ConstantVelocityKalman(measurement_noise=0.1)])
+def test_a_constant_target_motion_is_predicted_whatever_the_robot_does(estimate) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(1)
+    w = np.array([[3.0, -1.5], [2.5, 0.5]])  # the target's own motion [px/period]
+    s = np.array([[400.0, 300.0], [500.0, 320.0]])
+    estimate.reset()
+    estimate.update(s, None)
+    assert estimate.predict() is None  # nothing to go on yet
+    for _ in range(40):
+        explained = rng.normal(0.0, 5.0, (2, 2))  # the robot's own, known, image motion
+        s = s + w + explained
+        estimate.update(s, explained)
+    np.testing.assert_allclose(estimate.predict(), w, atol=1e-3)
+
+
+def test_the_kalman_filter_averages_pixel_noise_the_finite_difference_passes_on() -> None:
+    rng = np.random.default_rng(2)
+    w = np.array([[4.0, 1.0]])
+    fd, kf = FiniteDifference(), ConstantVelocityKalman(process_noise=0.05, measurement_noise=0.5)
+    s = np.array([[300.0, 200.0]])
+    errors = {"fd": [], "kf": []}
+    for k in range(200):
+        s = s + w
+        noisy = s + rng.normal(0.0, 0.5, s.shape)
+        for name, est in (("fd", fd), ("kf", kf)):
+            est.update(noisy, np.zeros((1, 2)) if k else None)
+            pred = est.predict()
+            if k > 50 and pred is not None:
+                errors[name].append(float(np.abs(pred - w).max()))
+    assert np.mean(errors["kf"]) < 0.3 * np.mean(errors["fd"])
+
+
+@pytest.mark.parametrize("estimate", [FiniteDifference(jump=20.0), ConstantVelocityKalman(jump=20.0)])
+def test_a_lost_step_or_a_jump_restarts_the_estimate(estimate) -> None:  # type: ignore[no-untyped-def]
+    s = np.array([[100.0, 100.0]])
+    for k in range(10):
+        s = s + 2.0
+        estimate.update(s, np.zeros((1, 2)) if k else None)
+    assert estimate.predict() is not None
+    estimate.update(None, None)  # a period without a measurement
+    assert estimate.predict() is None
+    for k in range(5):
+        s = s + 2.0
+        estimate.update(s, np.zeros((1, 2)) if k else None)
+    assert estimate.predict() is not None
+    estimate.update(s + 200.0, np.zeros((1, 2)))  # the marker jumped
+    assert estimate.predict() is None
+
+
+def test_unexplained_motion_is_what_the_robot_did_not_cause() -> None:
+    prev = np.array([[10.0, 20.0]])
+    now = np.array([[15.0, 18.0]])
+    explained = np.array([[1.0, -1.0]])
+    np.testing.assert_allclose(unexplained_motion(now, prev, explained), [[4.0, -1.0]])
+
+
+@pytest.mark.parametrize(
+    ("make", "name"),
+    [
+        (lambda: ConstantVelocityKalman(process_noise=-1.0), "process_noise"),
+        (lambda: ConstantVelocityKalman(measurement_noise=0.0), "measurement_noise"),
+        (lambda: ConstantVelocityKalman(jump=float("nan")), "jump"),
+        (lambda: FiniteDifference(jump=-2.0), "jump"),
+        (lambda: DepthEstimator(depth_noise=-0.1), "depth_noise"),
+        (lambda: DepthEstimator(motion_noise=-1.0), "motion_noise"),
+        (lambda: DepthEstimator(measurement_noise=0.0), "measurement_noise"),
+        (lambda: DepthEstimator(0.0), "initial"),
+        (lambda: DepthEstimator(min_depth=1.0, max_depth=0.5), "max_depth"),
+    ],
+)
+def test_bad_noise_and_depth_parameters_name_the_argument(make, name: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises((RangeError, NonFiniteError), match=name):
+        make()
+
+
+@pytest.mark.parametrize("estimate", [FiniteDifference(), ConstantVelocityKalman()])
+def test_points_of_the_wrong_shape_name_the_argument(estimate) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ShapeError, match="pixels"):
+        estimate.update(np.zeros((3, 3)), None)
+    estimate.update(np.zeros((2, 2)), None)
+    with pytest.raises(ShapeError, match="pixels"):
+        estimate.update(np.zeros((3, 2)), np.zeros((3, 2)))  # not the points it was tracking
+    with pytest.raises(ShapeError, match="explained"):
+        estimate.update(np.zeros((2, 2)), np.zeros((2, 3)))
+    with pytest.raises(ShapeError, match="pixels"):
+        estimate.update(np.full((2, 2), np.inf), None)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(st.none(), st.floats(-1e6, 1e6), st.just(float("nan"))),
+            st.floats(-1e3, 1e3),
+        ),
+        min_size=1,
+        max_size=30,
+    )
+)
+def test_estimates_never_predict_a_non_finite_motion(stream) -> None:  # type: ignore[no-untyped-def]
+    for est in (FiniteDifference(), ConstantVelocityKalman()):
+        for k, (u, e) in enumerate(stream):
+            pixels = None if u is None else np.array([[u, 0.5 * u if np.isfinite(u) else u]])
+            est.update(pixels, None if k == 0 else np.array([[e, -e]]))
+            pred = est.predict()
+            assert pred is None or (pred.shape == (1, 2) and np.isfinite(pred).all())
+
+
+# -- depth ---------------------------------------------------------------------------------------
+def project(points_c: np.ndarray) -> np.ndarray:
+    return CAMERA.project(points_c)[0]
+
+
+@pytest.mark.parametrize("moving", [False, True], ids=["static", "moving target"])
+def test_the_depth_filter_finds_the_depth_from_the_cameras_own_motion(moving: bool) -> None:
+    rng = np.random.default_rng(3)
+    points = np.array([[0.05, 0.02, 0.9], [-0.04, 0.03, 0.85], [0.0, -0.05, 0.95]])  # optical frame [m]
+    est = DepthEstimator(0.5)
+    est.depths_for(3)
+    target_velocity = np.array([0.004, -0.002, 0.0]) if moving else np.zeros(3)
+    s = project(points)
+    for _ in range(20):
+        twist = np.concatenate((rng.normal(0.0, 0.01, 3), rng.normal(0.0, 0.005, 3)))  # camera displacement
+        v, w = twist[:3], twist[3:]
+        # The points as the moved camera sees them (small motion: p' = p − v − w × p), plus the target's own.
+        points = points - v - np.cross(w, points) + target_velocity
+        new = project(points)
+        est.update(s, new, twist, CAMERA)
+        s = new
+    np.testing.assert_allclose(est.depths, points[:, 2], rtol=0.05)
+
+
+def test_without_parallax_the_depth_stays_where_it_was() -> None:
+    points = np.array([[0.05, 0.02, 0.9]])
+    est = DepthEstimator(0.6)
+    est.depths_for(1)
+    s = project(points)
+    for _ in range(20):
+        twist = np.array([0.0, 0.0, 0.0, 0.002, -0.001, 0.0])  # pure rotation: no depth information
+        points = points - np.cross(twist[3:], points)
+        new = project(points)
+        est.update(s, new, twist, CAMERA)
+        s = new
+    assert est.depths[0] == pytest.approx(0.6, rel=0.02)
+
+
+def test_the_interaction_matrix_at_unit_depth_scales_its_translation_by_the_inverse_depth() -> None:
+    # The filter's measurement model: L(s, Z) = [L_v(s, 1) / Z, L_ω(s)].
+    s = np.array([[400.0, 300.0]])
+    L1 = point_interaction(CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, s, np.ones(1))
+    L = point_interaction(CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, s, np.full(1, 0.8))
+    np.testing.assert_allclose(L[:, :3], L1[:, :3] / 0.8)
+    np.testing.assert_allclose(L[:, 3:], L1[:, 3:])
+
+
+def true_depths(trace, poses: np.ndarray, points: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Each step's true depths, from where the last step left the camera."""
+    pts = marker_points(points)
+    out, q = [], ROBOT.home
+    for k in range(trace.steps):
+        R, t, _ = ROBOT.camera_kinematics(q)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        out.append(marker_points_in_camera(T, poses[k], pts)[:, 2])
+        q = trace.q[k]
+    return np.array(out)
+
+
+@pytest.mark.parametrize("sequence", ["slow", "medium", "fast"])
+@pytest.mark.parametrize("away", [0.0, 0.3], ids=["as built", "scene 0.3 m farther"])
+def test_estimated_depths_converge_within_20_steps_of_the_jump(sequence: str, away: float) -> None:
+    R, _, _ = ROBOT.camera_kinematics(ROBOT.home)
+    poses = load_sequence(sequence).copy()
+    poses[:, :3, 3] += away * R[:, 2]
+    start = MARKER_START.copy()
+    start[:3, 3] += away * R[:, 2]
+    trace = simulate(ROBOT, CAMERA, poses, 3, solver=QP("daqp"), dt=0.02, depth="estimated", marker_start=start)
+    true = true_depths(trace, poses, 3)
+    assert true[0].mean() == pytest.approx(0.5 + away, rel=0.02)
+    error = np.abs(trace.depths - true) / true
+    assert error[20].max() <= 0.05
+    assert trace.summary()["velocity_violations"] == trace.summary()["position_violations"] == 0
+
+
+# -- feed-forward in closed loop -----------------------------------------------------------------
+@pytest.mark.parametrize("sequence", ["slow", "medium"])
+@pytest.mark.parametrize("points", [1, 3])
+@pytest.mark.parametrize("dt", [1.0, 0.05, 0.02])
+def test_feedforward_cuts_the_rms_error_to_a_third_or_less(sequence: str, points: int, dt: float) -> None:
+    plain = simulate(ROBOT, CAMERA, sequence, points, solver=QP("daqp"), dt=dt).summary()
+    ff = simulate(
+        ROBOT, CAMERA, sequence, points, solver=QP("daqp"), dt=dt, feedforward=ConstantVelocityKalman()
+    ).summary()
+    assert ff["rms_error_after_start_px"] <= plain["rms_error_after_start_px"] / 3.0
+    assert ff["velocity_violations"] == ff["position_violations"] == ff["lost_steps"] == 0

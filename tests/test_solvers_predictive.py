@@ -1,0 +1,227 @@
+"""qpservo.solvers.predictive: the condensed horizon, against a rollout and an independent solver."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import qpsolvers
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qpservo import ImageServo, pa10, pa10_camera, simulate
+from qpservo.errors import RangeError, SolverError
+from qpservo.estimation import ConstantVelocityKalman
+from qpservo.limits import AccelerationLimit, FieldOfView, PositionLimit, StepContext, VelocityLimit, bounds_from_limits
+from qpservo.solvers import QP, BackendResult, Predictive, StepStatus
+from qpservo.solvers.predictive import check_horizon
+
+ROBOT, CAMERA = pa10(), pa10_camera()
+ACC = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit())
+
+
+def period(seed: int, *, dt: float = 0.02, points: int = 3, near_limit: bool = False):  # type: ignore[no-untyped-def]
+    """A period's context on the PA10: random configuration, velocity, pixels and predicted motion."""
+    rng = np.random.default_rng(seed)
+    lo, hi = ROBOT.limits.q_min, ROBOT.limits.q_max
+    q = ROBOT.home + rng.normal(0.0, 0.2, ROBOT.n)
+    if near_limit:
+        q[3] = hi[3] - 0.01
+    q = np.clip(q, lo + 1e-3, hi - 1e-3)
+    v = rng.uniform(-0.5, 0.5, ROBOT.n) * ROBOT.v_max
+    uv = np.column_stack((rng.uniform(200, 800, points), rng.uniform(150, 600, points)))
+    target = uv + rng.normal(0.0, 30.0, uv.shape)
+    ff = rng.normal(0.0, 5.0, uv.shape)
+    z = np.full(points, 0.5)
+    J = ROBOT.camera_jacobian(q)
+    from qpservo.camera import point_interaction
+
+    Z = point_interaction(CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, uv, z).dot(J)
+    ctx = StepContext(q, v, dt, 0.0, uv, z, Z, ROBOT, CAMERA, target, ff)
+    bounds, rows, _ = bounds_from_limits(ACC, ctx)
+    dU = (target - uv).ravel() - ff.ravel()
+    return ctx, bounds, rows, dU
+
+
+def rollout_cost(mpc: Predictive, ctx, x: np.ndarray, gain: float = 1.0) -> float:  # type: ignore[no-untyped-def]
+    """Σ_j ‖e_{j+1} − (1−λ)^{j+1} e_0‖² by simulating the linear image model stage by stage."""
+    st_ = mpc._structure
+    n = ROBOT.n
+    span = ctx.dt - ctx.tau
+    u = x[: st_.blocks * n].reshape(st_.blocks, n)
+    dq = ctx.v_prev * span
+    s = ctx.pixels.ravel().copy()
+    e0 = (ctx.target - ctx.pixels).ravel()
+    decay = mpc.decay
+    block = np.argmax(st_.C1 - np.vstack((np.zeros(st_.blocks), st_.C1[:-1])), axis=1)  # stage → block
+    cost = 0.0
+    for j in range(mpc.horizon):
+        dq = dq + u[block[j]]
+        s = s + ctx.Z.dot(dq) + decay**j * ctx.feedforward.ravel()
+        e = ctx.target.ravel() - s
+        cost += float(np.sum((e - (1.0 - gain) ** (j + 1) * e0) ** 2))
+    return cost
+
+
+@pytest.mark.parametrize("moves", [None, 5, 3])
+@pytest.mark.parametrize("gain", [1.0, 0.6])
+def test_the_condensed_cost_is_the_rollout_of_the_image_model(moves, gain: float) -> None:  # type: ignore[no-untyped-def]
+    mpc = Predictive(8, moves=moves, decay=0.7)
+    ctx, bounds, rows, _ = period(0)
+    p = mpc.build_period(ctx, bounds, rows, limits=ACC, gain=gain)
+    rng = np.random.default_rng(5)
+    xs = [rng.normal(0.0, 1e-3, p.nx) for _ in range(3)]
+    # ½xᵀHx + fᵀx (times scale, ridge removed) and ½ rollout differ by the same constant for every x.
+    H = p.H * p.scale - np.eye(p.nx) * p.rho * p.scale
+    consts = [0.5 * rollout_cost(mpc, ctx, x, gain) - (0.5 * x @ H @ x + p.f @ x * p.scale) for x in xs]
+    assert max(consts) - min(consts) <= 1e-7 * abs(consts[0]) + 1e-6
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_plan_is_the_optimum_an_independent_solver_finds(seed: int) -> None:
+    mpc = Predictive(10)
+    ctx, bounds, rows, _ = period(seed, near_limit=seed % 2 == 1)
+    p = mpc.build_period(ctx, bounds, rows, limits=ACC)
+    G = p.G if p.m else None
+    h = p.h if p.m else None
+    ours = mpc.backend.solve(p)
+    ub = np.minimum(p.ub, 1e20)
+    theirs = qpsolvers.solve_qp(p.H, p.f, G, h, lb=p.lb, ub=ub, solver="quadprog")
+    assert ours.ok and theirs is not None
+    assert p.objective(ours.x) <= p.objective(theirs) + 1e-9 * (1.0 + abs(p.objective(theirs)))
+    np.testing.assert_allclose(ours.x[: ROBOT.n], theirs[: ROBOT.n], atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_a_horizon_of_one_is_the_one_step_qp(seed: int) -> None:
+    # Same task optimum; they differ only in the null space of Z, which the one-step QP's ridge sends
+    # toward dq = 0 and the planner's toward dq = v_prev (dt − tau), the smallest velocity change.
+    ctx, bounds, rows, dU = period(seed, near_limit=seed % 2 == 0)
+    one = QP("daqp").solve(ctx.Z, dU, bounds)
+    mpc = Predictive(1).solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert mpc.status is StepStatus.OPTIMAL
+    assert mpc.objective == pytest.approx(one.objective, rel=1e-6, abs=1e-6)
+    np.testing.assert_allclose(ctx.Z @ mpc.dq, ctx.Z @ one.dq, atol=1e-4)
+
+
+@pytest.mark.parametrize("horizon", [0, -3, 2.5, True, "10", None])
+def test_a_horizon_must_be_a_whole_number_of_periods(horizon) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(RangeError, match="horizon"):
+        Predictive(horizon)
+    with pytest.raises(RangeError, match="horizon"):
+        check_horizon(horizon)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"decay": 0.0}, "decay"),
+        ({"decay": 1.5}, "decay"),
+        ({"moves": 11}, "moves"),
+        ({"moves": 0}, "moves"),
+        ({"regularization": -1.0}, "regularization"),
+    ],
+)
+def test_bad_options_name_the_argument(kwargs, name: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(RangeError, match=name):
+        Predictive(10, **kwargs)
+
+
+def test_the_field_of_view_of_later_stages_needs_the_limit() -> None:
+    servo = ImageServo(ROBOT, CAMERA, Predictive(5, field_of_view=True), target=np.full((1, 2), 500.0), limits=ACC)
+    with pytest.raises(RangeError, match="field_of_view"):
+        servo.step(ROBOT.home, np.array([[480.0, 400.0]]), dt=0.02)
+
+
+class Hostile:
+    """A backend that raises, returns NaN, None, the wrong shape, or says it failed."""
+
+    name = "hostile"
+
+    def __init__(self, how: str) -> None:
+        self.how = how
+
+    def solve(self, problem, *, x0=None, time_limit=None):  # type: ignore[no-untyped-def]
+        if self.how == "raise":
+            raise RuntimeError("boom")
+        if self.how == "nan":
+            return BackendResult(np.full(problem.nx, np.nan), True, "optimal", 3)
+        if self.how == "none":
+            return BackendResult(None, False, "failed", 0)
+        if self.how == "shape":
+            return BackendResult(np.zeros(problem.nx + 2), True, "optimal", 1)
+        return BackendResult(np.full(problem.nx, 1e3), False, "iteration limit", 99)
+
+    def reset(self) -> None:
+        pass
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from(["raise", "nan", "none", "shape", "fail"]), st.integers(0, 50))
+def test_whatever_the_backend_returns_the_step_is_finite_and_in_the_box(how: str, seed: int) -> None:
+    mpc = Predictive(6, backend=Hostile(how))
+    ctx, bounds, rows, dU = period(seed)
+    step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert step.status is StepStatus.FALLBACK and step.fallback and step.message.startswith("horizon")
+    assert np.isfinite(step.dq).all()
+    assert (step.dq >= bounds.lb).all() and (step.dq <= bounds.ub).all()
+
+
+def test_a_strict_planner_raises_with_the_problem() -> None:
+    mpc = Predictive(6, backend=Hostile("none"), strict=True)
+    ctx, bounds, rows, dU = period(1)
+    with pytest.raises(SolverError) as info:
+        mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert info.value.problem is not None
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 10_000), st.sampled_from([0.05, 0.02, 0.01, 0.005]), st.booleans())
+def test_the_applied_step_never_leaves_the_servos_box(seed: int, dt: float, near: bool) -> None:
+    mpc = Predictive(10)
+    ctx, bounds, rows, dU = period(seed, dt=dt, near_limit=near)
+    step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert np.isfinite(step.dq).all()
+    assert (step.dq >= bounds.lb).all() and (step.dq <= bounds.ub).all()
+    assert step.status in (StepStatus.OPTIMAL, StepStatus.FALLBACK)
+
+
+def test_the_field_of_view_rows_of_later_stages_are_kept_soft() -> None:
+    limits = (*ACC, FieldOfView(margin=10.0, braking=True))
+    ctx, bounds, rows, dU = period(4)
+    mpc = Predictive(6, field_of_view=True)
+    rows = bounds_from_limits(limits, ctx)[1]
+    p = mpc.build_period(ctx, bounds, rows, limits=limits)
+    assert p.nx > 5 * ROBOT.n  # slacks: the servo's field of view and the horizon's
+    step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=limits, gain=1.0, deadline=None)
+    assert step.status is StepStatus.OPTIMAL and math.isfinite(step.slack)
+
+
+ACC_RUNS = [(s, n, dt) for s in ("medium", "fast") for n in (1, 3) for dt in (0.05, 0.02, 0.01)]
+
+
+@pytest.fixture(scope="module")
+def acceleration_runs() -> list[tuple[dict, dict]]:
+    out = []
+    for s, n, dt in ACC_RUNS:
+        base = simulate(ROBOT, CAMERA, s, n, solver=QP("daqp"), dt=dt, limits=ACC).summary()
+        mpc = simulate(
+            ROBOT, CAMERA, s, n, solver=Predictive(), dt=dt, limits=ACC, feedforward=ConstantVelocityKalman()
+        ).summary()
+        out.append((base, mpc))
+    return out
+
+
+def test_the_predictive_step_halves_the_rms_error_under_acceleration_limits(acceleration_runs) -> None:  # type: ignore[no-untyped-def]
+    rms = [m["rms_error_after_start_px"] / b["rms_error_after_start_px"] for b, m in acceleration_runs]
+    worst = [m["max_error_after_start_px"] / b["max_error_after_start_px"] for b, m in acceleration_runs]
+    assert math.exp(np.mean(np.log(rms))) <= 0.5
+    # Where the one-step servo loses the marker, its error over the steps it still sees is what is
+    # compared: fast at 10 ms, 1 point, it loses 16 steps that the predictive step keeps (ratio 1.21).
+    assert max(rms) <= 1.25
+    assert math.exp(np.mean(np.log(worst))) <= 0.7
+    for base, mpc in acceleration_runs:
+        for key in ("velocity_violations", "position_violations", "acceleration_violations"):
+            assert mpc[key] == 0
+        assert mpc["lost_steps"] <= base["lost_steps"]
