@@ -62,6 +62,7 @@ nav:
       - qpservo.controller: api/controller.md
       - qpservo.sequences: api/sequences.md
       - qpservo.measurement: api/measurement.md
+      - qpservo.estimation: api/estimation.md
       - qpservo.sim: api/sim.md
       - qpservo.trace: api/trace.md
       - qpservo.plotting: api/plotting.md

@@ -393,9 +393,6 @@ INCOMPLETE: dict[str, dict[str, str]] = {
         "qpservo.limits.StepContext.trusted": "no Parameters; no Returns",
         "qpservo.limits.VelocityLimit.compute": "no Parameters; no Returns",
     },
-    "qpservo/sim.py": {
-        "qpservo.sim.TargetMotionEstimate.predict": "no Parameters; no Returns",
-    },
     "qpservo/solvers/active_set.py": {
         "qpservo.solvers.active_set.solve_working_set": "broken Returns table",
     },
