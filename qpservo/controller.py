@@ -171,7 +171,8 @@ class ImageServo:
             )
         self.feedforward = feedforward
         self._observing = feedforward is not None or self._estimated_depth
-        self._previous: tuple[FloatArray, FloatArray] | None = None  # last pixels (N, 2), camera twist (6,)
+        # The last period's pixels (N, 2), camera displacement (6,) and own image motion (N, 2).
+        self._previous: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._observed: tuple[FloatArray, FloatArray] = (np.zeros((0, 2)), np.zeros((6, 0)))
         self.interaction: Interaction = check_interaction(interaction)
         self._desired: FloatArray | None = None
@@ -438,19 +439,12 @@ class ImageServo:
             z = self._fixed if self._fixed is not None else self._depths(depths)
         estimate = None
         if self.feedforward is not None:
-            explained = None
-            if previous is not None:
-                fx, fy, cx, cy = self._intrinsics
-                old = previous[0]
-                seen = np.isfinite(old).all(axis=1) & np.isfinite(z)
-                explained = np.full((self._n, 2), np.nan)
-                if seen.any():
-                    L = point_interaction(fx, fy, cx, cy, old[seen], z[seen])
-                    explained[seen] = L.dot(previous[1]).reshape(-1, 2)
-            self.feedforward.update(uv, explained)
+            self.feedforward.update(uv, None if previous is None else previous[2])
             predicted = self.feedforward.predict()
             if predicted is not None:
-                estimate = np.where(np.isfinite(predicted), predicted, 0.0)
+                estimate = (
+                    predicted if math.isfinite(predicted.sum()) else np.where(np.isfinite(predicted), predicted, 0.0)
+                )
         return z, estimate
 
     def _depths(self, depths: ArrayLike | None) -> FloatArray:
@@ -515,9 +509,18 @@ class ImageServo:
         return ServoStep(step, Z, dU, bounds, ctx)
 
     def _remember(self, ctx: StepContext, dq: FloatArray) -> None:
-        """Keep this period's pixels (all N, NaN where not found) and camera twist for the estimators."""
+        """Keep, for the estimators, this period's pixels (all N, NaN where not found), the camera's
+        displacement ``J dq`` and the image motion the step causes by the servo's own model, ``Z dq``
+        (N, 2) (NaN for the points not found)."""
         uv, J = self._observed
-        self._previous = (np.array(uv, copy=True), J.dot(dq))
+        assert ctx.Z is not None
+        caused = ctx.Z.dot(dq)
+        if caused.shape[0] == 2 * self._n:
+            explained = caused.reshape(self._n, 2)
+        else:  # the step was on the points found
+            explained = np.full((self._n, 2), np.nan)
+            explained[np.isfinite(uv).all(axis=1)] = caused.reshape(-1, 2)
+        self._previous = (np.array(uv, copy=True), J.dot(dq), explained)
 
     def _brake(
         self, qa: FloatArray, vp: FloatArray, dt: float, tau: float, span: float, t0: float, reason: str

@@ -21,6 +21,7 @@ depth is observable when the camera translates with some parallax (a correction,
 
 from __future__ import annotations
 
+import math
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -90,7 +91,16 @@ def _measurement(
 def _check_points(pixels: ArrayLike | None, name: str, n: int | None) -> FloatArray | None:
     if pixels is None:
         return None
-    arr = as_float_array(pixels, name, (n, 2), units="[px]", finite=False)
+    if (
+        type(pixels) is np.ndarray
+        and pixels.dtype == np.float64
+        and pixels.ndim == 2
+        and pixels.shape[1] == 2
+        and (n is None or pixels.shape[0] == n)
+    ):
+        arr: FloatArray = pixels
+    else:
+        arr = as_float_array(pixels, name, (n, 2), units="[px]", finite=False)
     if np.isinf(arr).any():
         raise ShapeError(f"{name}: expected finite pixels [px] (NaN rows for points not found), got inf")
     return arr
@@ -169,7 +179,7 @@ class ConstantVelocityKalman:
         )
         self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
         q = self.process_noise**2
-        self._Q = q * np.array([[0.25, 0.5], [0.5, 1.0]])
+        self._Q = (0.25 * q, 0.5 * q, q)  # the white-acceleration process noise, [[¼, ½], [½, 1]] q²
         self._R = self.measurement_noise**2
         self.reset()
 
@@ -177,7 +187,7 @@ class ConstantVelocityKalman:
         """Forget the state."""
         self._m: FloatArray | None = None  # (2N,) target-induced positions
         self._u: FloatArray | None = None  # (2N,) velocities [px/period]
-        self._P = np.zeros((2, 2))
+        self._P = (0.0, 0.0, 0.0)  # the shared covariance (p_mm, p_mu, p_uu)
         self._updates = 0
         self._n: int | None = None
 
@@ -189,36 +199,40 @@ class ConstantVelocityKalman:
             return
         self._n = uv.shape[0]
         z = uv.ravel()
-        if np.isnan(z).any():
+        if not math.isfinite(z.sum()):
             # A point not found: the filter restarts from the next full measurement.
             self.reset()
             self._n = uv.shape[0]
             return
-        if self._m is None or ex is None or np.isnan(ex).any():
+        if self._m is None or self._u is None or ex is None or not math.isfinite(ex.sum()):
             self._start(z)
             return
-        assert self._u is not None
         # The target-induced position moves by u; the robot's own motion moved the pixels by ex.
         m_pred = self._m + self._u + ex.ravel()
-        F = np.array([[1.0, 1.0], [0.0, 1.0]])
-        P = F @ self._P @ F.T + self._Q
         innovation = z - m_pred
         if self._updates > 0 and float(np.abs(innovation).max()) > self.jump:
             # The first update sets the velocity (any size); after that, a large surprise is a jump.
             self._start(z)
             return
-        S = P[0, 0] + self._R
-        K = P[:, 0] / S
-        self._m = m_pred + K[0] * innovation
-        self._u = self._u + K[1] * innovation
-        self._P = P - np.outer(K, P[0, :])
+        # Predict P ← F P Fᵀ + Q with F = [[1, 1], [0, 1]], then the scalar measurement update (scalars:
+        # every channel shares P, and 2×2 numpy products would cost more than the arithmetic).
+        p00, p01, p11 = self._P
+        q00, q01, q11 = self._Q
+        a = p00 + 2.0 * p01 + p11 + q00
+        b = p01 + p11 + q01
+        c = p11 + q11
+        S = a + self._R
+        k0, k1 = a / S, b / S
+        self._m = m_pred + k0 * innovation
+        self._u = self._u + k1 * innovation
+        self._P = (a - k0 * a, b - k0 * b, c - k1 * b)
         self._updates += 1
 
     def _start(self, z: FloatArray) -> None:
         self._m = z.copy()
         self._u = np.zeros_like(z)
         # Position known to the measurement noise; velocity unknown (up to ~100 px/period).
-        self._P = np.diag([self._R, 1e4])
+        self._P = (self._R, 0.0, 1e4)
         self._updates = 0
 
     def predict(self) -> FloatArray | None:
@@ -230,7 +244,7 @@ class ConstantVelocityKalman:
     @property
     def velocity_variance(self) -> float:
         """The filter's variance of the velocity estimate [px²/period²]."""
-        return float(self._P[1, 1])
+        return float(self._P[2])
 
     def __repr__(self) -> str:
         return (

@@ -23,6 +23,7 @@ safe fallbacks apply), warm-started from the last period's solution shifted by o
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -59,6 +60,7 @@ DEFAULT_DECAY = 0.6
 
 
 _NO_ROWS: dict[int, tuple[FloatArray, FloatArray]] = {}
+_NO_CONTEXT = contextlib.nullcontext()
 
 
 def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
@@ -117,6 +119,7 @@ class _Structure:
         self.C2 = C2.dot(E)  # D_j = (j+1) dq_{-1} + Σ_b C2[j,b] u_b: the displacement after j + 1 steps
         self.K = self.C2.T.dot(self.C2)  # H = K ⊗ ZᵀZ
         self.count = (j + 1).astype(float)
+        self.stages = j[:, None].astype(float)  # (N, 1) stage index j
         self.travel = np.cumsum(decay**j)  # the target's travel after j + 1 periods, in units of ŝ
         starts = np.flatnonzero(np.diff(np.concatenate(([-1], block))))
         self.shift = block[np.minimum(starts + 1, N - 1)]  # block b's value next period: old block
@@ -198,6 +201,7 @@ class Predictive(CheckedSolver):
         self._structure = _Structure(self.horizon, self.decay, self.moves)
         self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
         self._known: tuple[int, tuple[Any, Any, Any, Any]] | None = None  # the limits the planner knows
+        self._timing: tuple[Any, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] | None = None
         self._capacity = 0  # rows of the last problem (padded), and its variables
         self._total = 0
 
@@ -384,13 +388,12 @@ class Predictive(CheckedSolver):
 
         velocity, accel, position, fov = self._limits_known(limits)
         inf = math.inf
-        V = robot.limits.v_max * (velocity.scale * span) if velocity is not None else np.full(n, inf)
-        A = robot.a_max * (accel.scale * dt * span) if accel is not None else 2.0 * V
+        V, A, lb_later, ub_later = self._period_limits(robot, dt, span, velocity, accel, n)
         lo0, hi0 = bounds.lb, bounds.ub
-        lb = np.empty((nb, n))
-        ub = np.empty((nb, n))
-        lb[0], ub[0] = lo0 - p, hi0 - p
-        lb[1:], ub[1:] = -A, A
+        lb = lb_later.copy()
+        ub = ub_later.copy()
+        lb[:n] = lo0 - p
+        ub[:n] = hi0 - p
 
         G_parts: list[FloatArray] = []
         h_parts: list[FloatArray] = []
@@ -440,7 +443,7 @@ class Predictive(CheckedSolver):
         if ns == 0:
             H *= inv
             H.flat[:: nx + 1] += ridge
-            Hs, fs, lbs, ubs = H, f * inv, lb.ravel(), ub.ravel()
+            Hs, fs, lbs, ubs = H, f * inv, lb, ub
         else:
             Hs = np.zeros((total, total))
             Hs[:nx, :nx] = H
@@ -448,8 +451,8 @@ class Predictive(CheckedSolver):
             Hs.flat[:: total + 1] += ridge
             fs = np.zeros(total)
             fs[:nx] = f * inv
-            lbs = np.concatenate((lb.ravel(), np.zeros(ns)))
-            ubs = np.concatenate((ub.ravel(), np.full(ns, inf)))
+            lbs = np.concatenate((lb, np.zeros(ns)))
+            ubs = np.concatenate((ub, np.full(ns, inf)))
         rows = [G for G, _ in hard] + [G for G, _, _ in soft]
         if rows:
             # Rows padded with empty ones (0 <= 1) up to a capacity that only grows: the problem keeps
@@ -476,6 +479,22 @@ class Predictive(CheckedSolver):
         else:
             Gs, hs = _NO_ROWS[total] if total in _NO_ROWS else _no_rows(total)
         return QPProblem(Hs, fs, lbs, ubs, Gs, hs, ridge, scale, nx)
+
+    def _period_limits(
+        self, robot: Any, dt: float, span: float, velocity: Any, accel: Any, n: int
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The velocity box ``V`` and acceleration box ``A`` of a stage [rad], and the moves' box
+        ``(B n,)`` for the later stages (stage 0's part to be set), cached for the period's timing."""
+        key = (id(robot), dt, span, id(velocity), id(accel))
+        cached = self._timing
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        V = robot.limits.v_max * (velocity.scale * span) if velocity is not None else np.full(n, math.inf)
+        A = robot.a_max * (accel.scale * dt * span) if accel is not None else 2.0 * V
+        ub = np.tile(A, self._structure.blocks)
+        out = (V, A, -ub, ub)
+        self._timing = (key, out)
+        return out
 
     def _limits_known(self, limits: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
         """The servo's velocity, acceleration, position and field-of-view limits (or None), cached."""
@@ -518,11 +537,14 @@ class Predictive(CheckedSolver):
             h_parts.append(h)
 
         # How far each stage can go (per joint): its step within [lo_j, hi_j] (a superset with blocks).
-        with np.errstate(invalid="ignore"):
-            grow = np.where(st.count[:, None] == 1.0, 0.0, (st.count[:, None] - 1.0) * A)  # 0 · inf is 0
-        hi = np.minimum(V, hi0 + grow)
-        lo = np.maximum(-V, lo0 - grow)
-        if velocity is not None and ((hi0 + grow[-1] > V).any() or (lo0 - grow[-1] < -V).any()):
+        if math.isfinite(A.sum()):
+            grow = st.stages * A
+        else:
+            with np.errstate(invalid="ignore"):
+                grow = np.where(st.stages == 0.0, 0.0, st.stages * A)  # 0 · inf is 0 here
+        far_hi = hi0 + grow[-1]
+        far_lo = lo0 - grow[-1]
+        if velocity is not None and ((far_hi > V).any() or (far_lo < -V).any()):
             # Velocity: |dq_j| <= V where stage j can reach it.
             for sign, reach in ((1.0, hi0 + grow[1:] > V), (-1.0, lo0 - grow[1:] < -V)):
                 s, k = np.nonzero(reach)
@@ -531,21 +553,29 @@ class Predictive(CheckedSolver):
                     add(st.C1[s], sign, s, k, V[k] - sign * p[k])
         if position is None:
             return
+        hi = np.minimum(V, hi0 + grow)
+        lo = np.maximum(-V, lo0 - grow)
         below, above = ctx.robot.position_margins(ctx.q)
-        cum_hi = np.cumsum(hi, axis=0)
-        cum_lo = np.cumsum(lo, axis=0)
+        cum_hi = hi.cumsum(axis=0)
+        cum_lo = lo.cumsum(axis=0)
+        reach_hi, reach_lo = cum_hi[-1], cum_lo[-1]
         a_max = ctx.robot.a_max
-        braking = position.braking and np.isfinite(a_max).all()
+        braking = position.braking and math.isfinite(a_max.sum())
         if braking:
             # The farthest the horizon gets from each limit, and the chord slope κ of v <= sqrt(2 a d).
-            kappa_hi = np.sqrt(2.0 * a_max / np.maximum(above + np.maximum(-cum_lo[-1], 0.0), 1e-9)) * span
-            kappa_lo = np.sqrt(2.0 * a_max / np.maximum(below + np.maximum(cum_hi[-1], 0.0), 1e-9)) * span
-            with np.errstate(invalid="ignore"):
-                brake_hi = np.isfinite(above) & (hi[1:] > kappa_hi * (above - cum_hi[1:]))
-                brake_lo = np.isfinite(below) & (-lo[1:] > kappa_lo * (below + cum_lo[1:]))
-            if not (brake_hi.any() or brake_lo.any() or (cum_hi[-1] > above).any() or (cum_lo[-1] < -below).any()):
+            kappa_hi = np.sqrt(2.0 * a_max / np.maximum(above - np.minimum(reach_lo, 0.0), 1e-9)) * span
+            kappa_lo = np.sqrt(2.0 * a_max / np.maximum(below + np.maximum(reach_hi, 0.0), 1e-9)) * span
+            # The fastest a stage goes toward a limit, against κ × the nearest it gets: nothing binds?
+            if (hi[-1] <= kappa_hi * (above - reach_hi)).all() and (-lo[-1] <= kappa_lo * (below + reach_lo)).all():
                 return
-        elif not ((cum_hi[-1] > above).any() or (cum_lo[-1] < -below).any()):
+            finite = math.isfinite(above.sum() + below.sum())
+            with np.errstate(invalid="ignore") if not finite else _NO_CONTEXT:
+                brake_hi = hi[1:] > kappa_hi * (above - cum_hi[1:])
+                brake_lo = -lo[1:] > kappa_lo * (below + cum_lo[1:])
+            if not finite:
+                brake_hi &= np.isfinite(above)
+                brake_lo &= np.isfinite(below)
+        elif (reach_hi <= above).all() and (reach_lo >= -below).all():
             return
         # Positions: q + D_j within the limits where stage j can reach them.
         s, k = np.nonzero(cum_hi[1:] > above)
