@@ -147,15 +147,17 @@ def markdown(rows: Sequence[HorizonRow], baseline_lost: int, chosen: int, meta: 
     ]
     ref = 1.0 - longest.rms_ratio
     for r in rows:
-        mark = " **(default)**" if r.horizon == chosen else ""
+        marks = [label for label, n in (("90 %", chosen), ("default", DEFAULT_HORIZON)) if r.horizon == n]
+        mark = f" **({', '.join(marks)})**" if marks else ""
         lines.append(
             f"| {r.horizon}{mark} | {r.rms_ratio:.3f} | {(1.0 - r.rms_ratio) / ref:.0%} | {r.worst_rms_ratio:.3f} | "
             f"{r.max_ratio:.3f} | {r.lost} | {r.solve_median_us:.0f} |"
         )
     lines += [
         "",
-        f"The smallest horizon with {SHARE:.0%} of N = {longest.horizon}'s benefit: **N = {chosen}** "
-        f"(`qpservo.solvers.DEFAULT_HORIZON` = {DEFAULT_HORIZON}). Solve times were measured on a shared machine "
+        f"The smallest horizon with {SHARE:.0%} of N = {longest.horizon}'s benefit (marked 90 %): **N = {chosen}**; "
+        f"`qpservo.solvers.DEFAULT_HORIZON` = {DEFAULT_HORIZON} (marked default; docs/tracking.md says why). "
+        "Solve times were measured on a shared machine "
         "with other jobs running: for scale only; `python -m benchmarks.step_timing` measures them properly.",
         "",
     ]
