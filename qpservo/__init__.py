@@ -59,7 +59,7 @@ from .task import ImageTask, image_task, points_in_camera, report_image_jacobian
 from .terms import Posture, Term
 from .trace import SUMMARY_KEYS, Trace
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "DEFAULT_LIMITS",
