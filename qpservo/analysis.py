@@ -61,13 +61,53 @@ error measured at sample ``k``, before the correction of step ``k``.  The loop
 starts at rest (``e[−1] = 0``, nothing pending), so an initial error ``E``
 enters as ``w[0] = E``.
 
+With a target-motion estimate (feed-forward)
+--------------------------------------------
+``ImageServo(feedforward=estimate)`` commands ``u_k = λ·e_k + ŵ_k``, where ``ŵ_k`` is the
+estimate's prediction, made at sample ``k``, of the marker's motion ``w_{k+1}`` over the next
+period (``ŵ = −ŝ``: the servo's ``ŝ`` is a change of the pixels ``s``, ``w`` a change of
+``e = s* − s``).  The estimate is fed the motion the servo's own last step does not explain,
+and the servo takes that step's image motion to be the whole command, ``Z·dq_{k−1} = u_{k−1}``
+(`ImageServo._remember`).  With latency the robot moved by ``(1 − δ)·u_{k−1} + δ·u_{k−2}``
+over the period, so the estimate sees
+
+    w̃_k = w_k + δ·(u_{k−1} − u_{k−2}).
+
+Both estimators are, once started, an α–β filter of the cumulated ``w̃`` whose velocity is the
+prediction (``r`` its position estimate minus the cumulated measurement):
+
+    ν_k = w̃_k − r_{k−1} − ŵ_{k−1},   r_k = −(1 − α)·ν_k,   ŵ_k = ŵ_{k−1} + β·ν_k,
+
+i.e. ``Ŵ = G(z)·W̃`` with ``G(z) = βz² / D(z)``, ``D(z) = z² + (α + β − 2)·z + (1 − α)``,
+``G(1) = 1``.  `FiniteDifference` (``ŵ_k = w̃_k``) is ``α = β = 1``; `ConstantVelocityKalman`
+has time-varying gains that converge to the steady-state Kalman gains of its model
+(`kalman_gains`).  With ``e_{k+1} = e_k − (1 − δ)·u_k − δ·u_{k−1} + w_{k+1}`` as above, the loop
+from ``w`` to ``e`` is
+
+    H(z) = z²·(D(z) − βz) / χ(z),
+    χ(z) = z(z − 1)·(D(z) − δβ·(z − 1)) + λ·((1 − δ)·z + δ)·D(z)
+
+(common factors ``z`` removed).  With ``δ = 0`` (qpservo's simulation), ``χ = z³·(z − 1 + λ)``
+for the finite difference and ``z·D(z)·(z − 1 + λ)`` for the filter: the estimate does not move
+the loop's pole, and ``0 < λ < 2`` stays the stable range.  With ``δ > 0`` the mistaken motion
+``δ·(u_{k−1} − u_{k−2})`` closes a second loop through the estimate, which narrows the range
+(`feedforward_max_stable_gain`).  ``H(1) = 0``: a marker at constant image velocity leaves no
+steady error.  A ramp ``w_k = w_0 + a·k`` (constant image acceleration ``a`` px/period²) leaves
+
+    e_ss = (α/β)·a/λ
+
+for every stable ``δ`` (``a/λ`` with the finite difference; `feedforward_steady_state_error`).
+The model is linear: it leaves out the estimators' restarts after a jump, a lost point or a
+large innovation.
+
 ``import control`` happens inside the functions that need it, so importing
 this module stays cheap.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal, NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Literal, NamedTuple, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -75,19 +115,31 @@ from numpy.typing import ArrayLike, NDArray
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
 from .bounds import motion_time
 from .errors import RangeError, ShapeError, TimingError
+from .estimation import ConstantVelocityKalman, FiniteDifference
 
 if TYPE_CHECKING:
     import control
 
 __all__ = [
+    "EstimatorGains",
     "TrackingPrediction",
     "VelocitySegments",
     "characteristic_polynomial",
     "constant_velocity_segments",
     "delay_fraction",
+    "estimator_gains",
+    "estimator_system",
+    "feedforward_characteristic_polynomial",
+    "feedforward_loop_poles",
+    "feedforward_loop_system",
+    "feedforward_max_stable_gain",
+    "feedforward_stable_gain_table",
+    "feedforward_steady_state_error",
+    "kalman_gains",
     "loop_poles",
     "loop_system",
     "max_stable_gain",
+    "predicted_feedforward_error",
     "predicted_tracking_error",
     "stable_gain_table",
     "steady_state_error",
@@ -281,8 +333,13 @@ def loop_poles(gain: float, dt: float, *, tau: float = 0.0) -> ComplexArray:
     """
     import control
 
-    poles = np.asarray(control.poles(loop_system(gain, dt, tau=tau)), dtype=np.complex128)
-    return poles[np.argsort(-np.abs(poles), kind="stable")]
+    return _by_modulus(control.poles(loop_system(gain, dt, tau=tau)))
+
+
+def _by_modulus(poles: ArrayLike) -> ComplexArray:
+    """Poles as a complex array sorted by decreasing modulus."""
+    z = np.asarray(poles, dtype=np.complex128)
+    return z[np.argsort(-np.abs(z), kind="stable")]
 
 
 # ----------------------------------------------------------------------------- stability
@@ -293,9 +350,14 @@ def _spectral_radius(gains: FloatArray, delta: float) -> FloatArray:
     return np.abs(np.linalg.eigvals(_a_matrices(gains, delta))).max(axis=-1)
 
 
-def _max_stable_gain_numeric(delta: float, tol: float) -> float:
-    gains = np.linspace(0.0, _SCAN_GAIN_CEILING, _SCAN_POINTS)[1:]
-    unstable = np.flatnonzero(_spectral_radius(gains, delta) >= 1.0)
+def _first_unstable_gain(radius: Callable[[FloatArray], FloatArray], tol: float, points: int = _SCAN_POINTS) -> float:
+    """The smallest gain whose largest pole modulus ``radius(gains)`` (G,) is ``>= 1``.
+
+    Scans ``(0, 10]`` on ``points − 1`` steps, then bisects the first unstable step to ``tol``;
+    inf if no gain of the scan is unstable, 0 if even the smallest gains are.
+    """
+    gains = np.linspace(0.0, _SCAN_GAIN_CEILING, points)[1:]
+    unstable = np.flatnonzero(radius(gains) >= 1.0)
     if unstable.size == 0:
         return float("inf")
     i = int(unstable[0])
@@ -303,10 +365,12 @@ def _max_stable_gain_numeric(delta: float, tol: float) -> float:
     hi = float(gains[i])
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        if _spectral_radius(np.array([mid]), delta)[0] < 1.0:
+        if radius(np.array([mid]))[0] < 1.0:
             lo = mid
         else:
             hi = mid
+    if lo == 0.0:
+        return 0.0  # no gain the bisection tried was stable
     return 0.5 * (lo + hi)
 
 
@@ -344,7 +408,7 @@ def max_stable_gain(delta: float, *, method: Literal["closed", "numeric"] = "clo
     """
     d = _check_delta(delta)
     if method == "numeric":
-        return _max_stable_gain_numeric(d, tol)
+        return _first_unstable_gain(lambda gains: _spectral_radius(gains, d), tol)
     if method != "closed":
         raise RangeError(f"method: expected 'closed' or 'numeric', got {method!r}")
     if d <= 0.25:
@@ -377,14 +441,18 @@ def stable_gain_table(
     gain_max : ndarray
         ``(M,)`` ``λ_max`` for each (dimensionless).
     """
+    deltas = _delta_grid(delta, num)
+    gains = np.array([max_stable_gain(float(d), method=method) for d in deltas])
+    return deltas, gains
+
+
+def _delta_grid(delta: ArrayLike | None, num: int) -> FloatArray:
+    """The delay fractions of a gain table: ``delta`` checked, or ``num`` evenly spaced in [0, 1)."""
     if delta is None:
         if int(num) != num or num < 1:
             raise RangeError(f"num: expected a whole number >= 1 of table rows, got {num!r}")
-        deltas = np.arange(int(num)) / float(num)
-    else:
-        deltas = as_float_array(delta, "delta", (None,))
-    gains = np.array([max_stable_gain(float(d), method=method) for d in deltas])
-    return deltas, gains
+        return np.arange(int(num)) / float(num)
+    return as_float_array(delta, "delta", (None,))
 
 
 # ----------------------------------------------------------------------------- tracking error
@@ -429,17 +497,21 @@ def steady_state_error(
     """
     lam = _check_gain(gain)
     period, latency = _check_timing(dt, tau)
-    speed = np.asarray(image_speed, dtype=np.float64)
-    speed = as_float_array(speed, "image_speed", speed.shape, units=units)
-    if units == "px/s":
-        w = speed * period
-    elif units == "px/period":
-        w = speed
-    else:
-        raise RangeError(f"units: expected 'px/s' or 'px/period', got {units!r}")
+    w = _per_period(image_speed, "image_speed", units, ("px/s", "px/period"), period)
     if not _is_stable(lam, latency / period):
         return np.full_like(w, np.nan)
     return w / lam
+
+
+def _per_period(value: ArrayLike, name: str, units: str, choices: tuple[str, str], period: float) -> FloatArray:
+    """``value`` (any shape) in px per period (``choices[1]``) from per second (``choices[0]``)."""
+    raw = np.asarray(value, dtype=np.float64)
+    arr = as_float_array(raw, name, raw.shape, units=units)
+    if units == choices[0]:
+        return np.asarray(arr * period ** (1 + choices[0].count("²")))
+    if units == choices[1]:
+        return arr
+    raise RangeError(f"units: expected {choices[0]!r} or {choices[1]!r}, got {units!r}")
 
 
 class TrackingPrediction(NamedTuple):
@@ -459,6 +531,15 @@ class TrackingPrediction(NamedTuple):
     t: FloatArray
     e: FloatArray
     e_ss: FloatArray
+
+
+def _motion(w: ArrayLike) -> FloatArray:
+    """``w`` checked: (N,) or (N, m) finite px per period, N >= 1."""
+    shape: tuple[None, ...] = (None,) if np.ndim(w) == 1 else (None, None)
+    motion = as_float_array(w, "w", shape, units="px per period")
+    if motion.shape[0] == 0:
+        raise ShapeError("w: expected at least one period of motion, got shape (0, ...)")
+    return motion
 
 
 def predicted_tracking_error(w: ArrayLike, gain: float, dt: float, *, tau: float = 0.0) -> TrackingPrediction:
@@ -498,10 +579,7 @@ def predicted_tracking_error(w: ArrayLike, gain: float, dt: float, *, tau: float
     """
     import control
 
-    shape: tuple[None, ...] = (None,) if np.ndim(w) == 1 else (None, None)
-    motion = as_float_array(w, "w", shape, units="px per period")
-    if motion.shape[0] == 0:
-        raise ShapeError("w: expected at least one period of motion, got shape (0, ...)")
+    motion = _motion(w)
     loop = loop_system(gain, dt, tau=tau)
     lam = _check_gain(gain)
     period, latency = _check_timing(dt, tau)
@@ -612,3 +690,579 @@ def constant_velocity_segments(
         stop=np.array(stops, dtype=np.intp),
         displacement=values,
     )
+
+
+# ----------------------------------------------------------------------------- feed-forward
+
+#: A target-motion estimate of `qpservo.estimation`, or its name (with the default noises).
+EstimatorLike: TypeAlias = Literal["finite_difference", "kalman"] | FiniteDifference | ConstantVelocityKalman
+
+#: `ConstantVelocityKalman`'s start covariance of the velocity [px²/period²] (its ``_start``).
+_KALMAN_START_VELOCITY_VARIANCE = 1e4
+#: Scan points of the feed-forward gain scan over (0, 10] (step 0.005: the ranges are narrower).
+_FF_SCAN_POINTS = 2001
+
+
+class EstimatorGains(NamedTuple):
+    """Steady-state gains of a target-motion estimate written as an α–β filter (per period).
+
+    Attributes
+    ----------
+    alpha : float
+        Position gain ``α`` (dimensionless): the share of an innovation added to the position.
+    beta : float
+        Velocity gain ``β`` [1/period]: the share of an innovation added to the predicted motion.
+    """
+
+    alpha: float
+    beta: float
+
+
+class _Loop(NamedTuple):
+    """The checked parameters of a loop with feed-forward."""
+
+    gain: float
+    delta: float
+    alpha: float
+    beta: float
+    noise: tuple[float, float] | None  # the Kalman filter's (q, r); None for the finite difference
+
+
+def kalman_gains(
+    process_noise: float = 1.0,
+    measurement_noise: float = 0.5,
+    *,
+    method: Literal["closed", "riccati"] = "closed",
+) -> EstimatorGains:
+    """Steady-state gains of `ConstantVelocityKalman` (its constant-velocity model per channel).
+
+    The model, per point and axis, in periods: ``x = (m, u)`` (pixel, image velocity),
+    ``x_{k+1} = F x_k + Γ a_k`` with ``F = [[1, 1], [0, 1]]``, ``Γ = [1/2, 1]``, a white
+    acceleration of standard deviation ``q`` (``Q = q²ΓΓᵀ``), and ``m`` measured with noise ``r``.
+    The gains depend on the tracking index ``Λ = q/r`` only (Kalata 1984):
+
+        α = −(Λ² + 8Λ − (Λ + 4)·√(Λ² + 8Λ)) / 8,     β = (Λ² + 4Λ − Λ·√(Λ² + 8Λ)) / 4,
+
+    with ``β²/(1 − α) = Λ²``; ``α → 1``, ``β → 2`` as ``Λ → ∞``.  The defaults are the
+    estimator's (``Λ = 2``: ``α ≈ 0.854``, ``β ≈ 0.764``).
+
+    Parameters
+    ----------
+    process_noise
+        ``q``, standard deviation of the target's image acceleration [px/period²], > 0.
+    measurement_noise
+        ``r``, standard deviation of a pixel measurement [px], > 0.
+    method
+        ``"closed"``: the formulas above.  ``"riccati"``: ``K = P Hᵀ/(H P Hᵀ + r²)`` from the prior
+        covariance ``P`` of the discrete Riccati equation, solved by `control.dlqe`.
+
+    Returns
+    -------
+    EstimatorGains
+        ``(α, β)`` (dimensionless, 1/period).
+
+    Raises
+    ------
+    RangeError
+        If a noise is not > 0, or ``method`` is unknown.
+    NonFiniteError
+        If a noise is NaN or inf.
+    """
+    q = positive_float(process_noise, "process_noise", what="a standard deviation", units="px/period²")
+    r = positive_float(measurement_noise, "measurement_noise", what="a standard deviation", units="px")
+    if method == "closed":
+        index = q / r
+        root = np.sqrt(index * index + 8.0 * index)
+        alpha = -(index * index + 8.0 * index - (index + 4.0) * root) / 8.0
+        beta = (index * index + 4.0 * index - index * root) / 4.0
+        return EstimatorGains(float(alpha), float(beta))
+    if method != "riccati":
+        raise RangeError(f"method: expected 'closed' or 'riccati', got {method!r}")
+    import control
+
+    F = np.array([[1.0, 1.0], [0.0, 1.0]])
+    G = np.array([[0.5], [1.0]])
+    H = np.array([[1.0, 0.0]])
+    _, P, _ = control.dlqe(F, G, H, np.array([[q * q]]), np.array([[r * r]]))
+    prior = np.asarray(P, dtype=np.float64)
+    K = prior[:, 0] / (prior[0, 0] + r * r)
+    return EstimatorGains(float(K[0]), float(K[1]))
+
+
+def _noise(estimator: EstimatorLike) -> tuple[float, float] | None:
+    """The Kalman filter's ``(q, r)``, or None for the finite difference."""
+    if isinstance(estimator, FiniteDifference) or (isinstance(estimator, str) and estimator == "finite_difference"):
+        return None
+    if isinstance(estimator, ConstantVelocityKalman):
+        return estimator.process_noise, estimator.measurement_noise
+    if isinstance(estimator, str) and estimator == "kalman":
+        default = ConstantVelocityKalman()
+        return default.process_noise, default.measurement_noise
+    raise RangeError(
+        "estimator: expected 'finite_difference', 'kalman', a FiniteDifference or a ConstantVelocityKalman, "
+        f"got {estimator!r}"
+    )
+
+
+def estimator_gains(estimator: EstimatorLike = "kalman") -> EstimatorGains:
+    """The steady-state α–β gains of a target-motion estimate.
+
+    Parameters
+    ----------
+    estimator
+        ``"finite_difference"`` or a `FiniteDifference` (``α = β = 1``), ``"kalman"`` (a
+        `ConstantVelocityKalman` with its default noises) or a `ConstantVelocityKalman`, whose
+        noises give the gains (`kalman_gains`).
+
+    Returns
+    -------
+    EstimatorGains
+        ``(α, β)`` (dimensionless, 1/period).
+
+    Raises
+    ------
+    RangeError
+        If ``estimator`` is none of these.
+    """
+    noise = _noise(estimator)
+    return EstimatorGains(1.0, 1.0) if noise is None else kalman_gains(*noise)
+
+
+def _loop(gain: float, dt: float, tau: float, estimator: EstimatorLike) -> tuple[_Loop, float]:
+    """The checked loop and the period [s]."""
+    lam = _check_gain(gain)
+    period, latency = _check_timing(dt, tau)
+    noise = _noise(estimator)
+    alpha, beta = (1.0, 1.0) if noise is None else kalman_gains(*noise)
+    return _Loop(lam, latency / period, alpha, beta, noise), period
+
+
+def estimator_system(dt: float, *, estimator: EstimatorLike = "kalman") -> control.TransferFunction:
+    """The steady-state estimate as a filter: unexplained motion ``w̃`` in, predicted motion ``ŵ`` out.
+
+    ``G(z) = βz² / (z² + (α + β − 2)·z + (1 − α))``, ``G(1) = 1`` (a constant motion is predicted
+    exactly); ``ŵ_k``, computed at sample ``k``, predicts the motion over the next period.
+    ``G = 1`` for the finite difference.
+
+    Parameters
+    ----------
+    dt
+        Control period ``ΔT`` [s], > 0; the system's sampling time.
+    estimator
+        The estimate (`estimator_gains`).
+
+    Returns
+    -------
+    control.TransferFunction
+        SISO, ``dt=ΔT``, input ``w̃`` [px per period], output ``ŵ`` [px per period].
+
+    Raises
+    ------
+    TimingError
+        If ``dt <= 0``.
+    RangeError
+        If ``estimator`` is unknown.
+    """
+    import control
+
+    loop, period = _loop(1.0, dt, 0.0, estimator)
+    return control.tf([loop.beta, 0.0, 0.0], _ff_d(loop), dt=period, inputs="w_unexplained", outputs="w_predicted")
+
+
+def _ff_d(loop: _Loop) -> FloatArray:
+    """``D(z) = z² + (α + β − 2)z + (1 − α)``, highest power first."""
+    return np.array([1.0, loop.alpha + loop.beta - 2.0, 1.0 - loop.alpha])
+
+
+def _ff_polynomials(loop: _Loop) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(A, B, N)``, highest power first, with ``χ = A + λB`` and ``H = N/χ``, common factors z removed."""
+    d, beta = loop.delta, loop.beta
+    D = _ff_d(loop)
+    c = np.array([1.0 - d, d])
+    inner = D - d * beta * np.array([0.0, 1.0, -1.0])  # D(z) − δβ(z − 1)
+    A = np.asarray(np.polymul([1.0, -1.0, 0.0], inner), dtype=np.float64)  # z(z − 1)·inner, degree 4
+    B: FloatArray = np.concatenate([[0.0], np.polymul(c, D)])  # c(z)·D(z), degree 3, padded to 5 coefficients
+    N: FloatArray = np.concatenate([D - np.array([0.0, beta, 0.0]), [0.0, 0.0]])  # z²·(D(z) − βz)
+    strip = min(_trailing_zeros(A), _trailing_zeros(B), _trailing_zeros(N))
+    end = A.size - strip
+    return A[:end], B[:end], N[:end]
+
+
+def _trailing_zeros(p: FloatArray) -> int:
+    nonzero = np.flatnonzero(p)
+    return int(p.size - 1 - nonzero[-1]) if nonzero.size else int(p.size)
+
+
+def feedforward_characteristic_polynomial(
+    gain: float, dt: float, *, tau: float = 0.0, estimator: EstimatorLike = "kalman"
+) -> FloatArray:
+    """Coefficients of the characteristic polynomial of the loop with feed-forward, highest power first.
+
+    ``χ(z) = z(z − 1)·(D(z) − δβ·(z − 1)) + λ·((1 − δ)·z + δ)·D(z)`` with
+    ``D(z) = z² + (α + β − 2)·z + (1 − α)`` (module docstring), divided by the highest power of
+    ``z`` that divides it for every ``λ``.  For the finite difference it is the cubic
+    ``z³ − (1 + δ − λ(1 − δ))·z² + δ(2 + λ)·z − δ`` (``z − (1 − λ)`` for ``δ = 0``).
+
+    Parameters
+    ----------
+    gain
+        Loop gain ``λ`` > 0 (dimensionless).
+    dt
+        Control period ``ΔT`` [s], > 0.
+    tau
+        Compute time ``τ`` [s], ``0 <= tau < dt`` (``δ = τ/ΔT``; ``tau=0`` for qpservo's simulation).
+    estimator
+        The estimate (`estimator_gains`).
+
+    Returns
+    -------
+    coefficients : ndarray
+        ``(n + 1,)`` monic: ``n = 4`` for the Kalman filter (3 for ``δ = 0``), 3 for the finite
+        difference (1 for ``δ = 0``).
+    """
+    loop, _ = _loop(gain, dt, tau, estimator)
+    A, B, _ = _ff_polynomials(loop)
+    return np.asarray(A + loop.gain * B)
+
+
+def _ff_matrices(loop: _Loop, gains: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``(A, B, C, D)`` of the 5-state loop for each gain: A (G, 5, 5), B (G, 5, 1), C (1, 5), D (1, 1).
+
+    State ``x_k = [e_{k−1}, u_{k−1}, u_{k−2}, r_{k−1}, ŵ_{k−1}]``; input ``w_k``; output ``e_k``.
+    """
+    d, alpha, beta = loop.delta, loop.alpha, loop.beta
+    # Each quantity of period k as a row over [x_k, w_k].
+    e = np.array([1.0, -(1.0 - d), -d, 0.0, 0.0, 1.0])  # e_k = e_{k−1} − (1 − δ)u_{k−1} − δu_{k−2} + w_k
+    nu = np.array([0.0, d, -d, -1.0, -1.0, 1.0])  # ν_k = w_k + δ(u_{k−1} − u_{k−2}) − r_{k−1} − ŵ_{k−1}
+    w_hat = np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0]) + beta * nu  # ŵ_k = ŵ_{k−1} + βν_k
+    u_prev = np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0])
+    rows = np.stack([e, w_hat, u_prev, -(1.0 - alpha) * nu, w_hat])  # u_k = λe_k + ŵ_k: λ added below
+    M = np.repeat(rows[None], gains.size, axis=0)
+    M[:, 1, :] += gains[:, None] * e
+    return M[:, :, :5], M[:, :, 5:], e[None, :5].copy(), np.ones((1, 1))
+
+
+def feedforward_loop_system(
+    gain: float,
+    dt: float,
+    *,
+    tau: float = 0.0,
+    estimator: EstimatorLike = "kalman",
+    form: Literal["ss", "tf"] = "ss",
+) -> control.StateSpace | control.TransferFunction:
+    """The closed loop with a target-motion estimate, from marker image motion ``w`` to error ``e``.
+
+    The servo commands ``u_k = λ·e_k + ŵ_k``; the estimate, with its steady-state gains (an α–β
+    filter, `estimator_gains`), predicts ``ŵ_k`` from the motion the servo's last command does not
+    explain (module docstring).  `predicted_feedforward_error` models the estimators' start.
+
+    Parameters
+    ----------
+    gain
+        Loop gain ``λ`` > 0 (dimensionless).
+    dt
+        Control period ``ΔT`` [s], > 0; the system's sampling time.
+    tau
+        Compute time ``τ`` [s], ``0 <= tau < dt`` (``tau=0`` for qpservo's simulation).
+    estimator
+        The estimate (`estimator_gains`).
+    form
+        ``"ss"`` for a `control.StateSpace`, ``"tf"`` for a `control.TransferFunction` (from the
+        closed-form polynomials).
+
+    Returns
+    -------
+    control.StateSpace or control.TransferFunction
+        SISO, ``dt=ΔT``, input ``w`` [px per period], output ``e`` [px].  State space: 5 states
+        ``x_k = [e_{k−1}, u_{k−1}, u_{k−2}, r_{k−1}, ŵ_{k−1}]`` [px] (the last error, the last two
+        commands, the filter's position offset and prediction); ``det(zI − A) = z^j·χ(z)``: states
+        that play no part (``u_{k−2}`` for ``δ = 0``, ``r`` for the finite difference) add poles at
+        0.  Transfer function: ``z²·(D(z) − βz) / χ(z)`` (common factors ``z`` removed).
+
+    Raises
+    ------
+    TimingError
+        If ``dt <= 0``, ``tau < 0`` or ``tau >= dt``.
+    RangeError
+        If ``gain <= 0``, or ``estimator`` or ``form`` is unknown.
+    NonFiniteError
+        If an argument is NaN or inf.
+    """
+    import control
+
+    loop, period = _loop(gain, dt, tau, estimator)
+    if form == "ss":
+        A, B, C, D = _ff_matrices(loop, np.array([loop.gain]))
+        return control.ss(A[0], B[0], C, D, dt=period, inputs="w", outputs="e")
+    if form == "tf":
+        a, b, num = _ff_polynomials(loop)
+        return control.tf(num, a + loop.gain * b, dt=period, inputs="w", outputs="e")
+    raise RangeError(f"form: expected 'ss' or 'tf', got {form!r}")
+
+
+def feedforward_loop_poles(
+    gain: float, dt: float, *, tau: float = 0.0, estimator: EstimatorLike = "kalman"
+) -> ComplexArray:
+    """Poles of the loop with feed-forward (the roots of its characteristic polynomial), by python-control.
+
+    Parameters
+    ----------
+    gain
+        Loop gain ``λ`` > 0 (dimensionless).
+    dt
+        Control period ``ΔT`` [s], > 0.
+    tau
+        Compute time ``τ`` [s], ``0 <= tau < dt``.
+    estimator
+        The estimate (`estimator_gains`).
+
+    Returns
+    -------
+    poles : ndarray of complex
+        ``(n,)`` the roots of `feedforward_characteristic_polynomial`, by decreasing modulus; the loop
+        is stable iff all ``|z| < 1``.
+    """
+    import control
+
+    return _by_modulus(control.poles(feedforward_loop_system(gain, dt, tau=tau, estimator=estimator, form="tf")))
+
+
+# ----------------------------------------------------------------------------- feed-forward stability
+
+
+def _ff_max_gain(loop: _Loop, tol: float = 1e-12) -> float:
+    d = loop.delta
+    if d == 0.0:
+        return 2.0  # χ = z^j·D(z)·(z − 1 + λ), D's roots inside the unit circle
+    if loop.noise is None:
+        return min((2.0 + 4.0 * d) / (1.0 - 2.0 * d) if d < 0.5 else float("inf"), (1.0 - d) / (d * (2.0 - d)))
+
+    def radius(gains: FloatArray) -> FloatArray:
+        return np.abs(np.linalg.eigvals(_ff_matrices(loop, gains)[0])).max(axis=-1)
+
+    return _first_unstable_gain(radius, tol, _FF_SCAN_POINTS)
+
+
+def feedforward_max_stable_gain(delta: float, *, estimator: EstimatorLike = "kalman", tol: float = 1e-12) -> float:
+    """Largest loop gain ``λ`` for which the loop with feed-forward is stable, against ``δ = τ/ΔT``.
+
+    With ``δ = 0`` (qpservo's simulation) the estimate leaves the range unchanged: ``λ_max = 2``.
+    With ``δ > 0``:
+
+    * finite difference (Jury conditions on the cubic
+      ``z³ − (1 + δ − λ(1 − δ))·z² + δ(2 + λ)·z − δ``)::
+
+          λ_max = min((2 + 4δ)/(1 − 2δ), (1 − δ)/(δ(2 − δ)))
+
+      (the first only for ``δ < 1/2``: a real pole through ``z = −1``; the second a complex pair
+      through ``|z| = 1``).  They cross at ``δ ≈ 0.135``, ``λ_max ≈ 3.47``; ``λ = 1`` is unstable
+      from ``δ = (3 − √5)/2 ≈ 0.38``, and ``λ_max → 0`` as ``δ → 1``;
+    * Kalman filter: no closed form; the smallest gain at which a root of the quartic ``χ`` leaves
+      the unit circle, found by a scan of ``λ`` over ``(0, 10]`` in steps of 0.005 (the largest
+      pole modulus, eigenvalues of the state matrix) and a bisection to ``tol``.  No gain is stable
+      (``λ_max = 0``) when ``δ >= α/β``: the filter's own loop through the mistaken motion
+      ``δ·(u_{k−1} − u_{k−2})`` is then unstable.  With the default noises ``α/β ≈ 1.12``.
+
+    Without the mismatch (a servo that took ``(1 − δ)·u_{k−1} + δ·u_{k−2}`` as its own motion) the
+    estimate would stay outside the loop and ``λ_max`` would be `max_stable_gain`.
+
+    Parameters
+    ----------
+    delta
+        Delay fraction ``τ/ΔT`` in ``[0, 1)`` (dimensionless).
+    estimator
+        The estimate (`estimator_gains`).
+    tol
+        Bisection tolerance on ``λ`` (Kalman filter, ``δ > 0``).
+
+    Returns
+    -------
+    float
+        ``λ_max`` (dimensionless): stable for ``0 < λ < λ_max``; 0 if no gain is stable.
+
+    Raises
+    ------
+    TimingError
+        If ``delta`` is outside ``[0, 1)``.
+    RangeError
+        If ``estimator`` is unknown.
+    NonFiniteError
+        If ``delta`` is NaN or inf.
+    """
+    d = _check_delta(delta)
+    loop, _ = _loop(1.0, 1.0, d, estimator)
+    return _ff_max_gain(loop, positive_float(tol, "tol", what="a tolerance"))
+
+
+def feedforward_stable_gain_table(
+    delta: ArrayLike | None = None, *, num: int = 101, estimator: EstimatorLike = "kalman"
+) -> tuple[FloatArray, FloatArray]:
+    """Tabulate `feedforward_max_stable_gain` against the delay fraction ``τ/ΔT``.
+
+    Parameters
+    ----------
+    delta
+        Delay fractions, shape (M,), each in ``[0, 1)``.  Default: ``num`` evenly spaced values
+        ``0, 1/num, ..., (num − 1)/num``.
+    num
+        Number of default delay fractions (ignored if ``delta`` is given), >= 1.
+    estimator
+        The estimate (`estimator_gains`).
+
+    Returns
+    -------
+    delta : ndarray
+        ``(M,)`` delay fractions ``τ/ΔT`` (dimensionless).
+    gain_max : ndarray
+        ``(M,)`` ``λ_max`` for each (dimensionless; 0 where no gain is stable).
+    """
+    deltas = _delta_grid(delta, num)
+    return deltas, np.array([feedforward_max_stable_gain(float(d), estimator=estimator) for d in deltas])
+
+
+# ----------------------------------------------------------------------------- feed-forward errors
+
+
+def feedforward_steady_state_error(
+    image_acceleration: ArrayLike,
+    gain: float,
+    dt: float,
+    *,
+    tau: float = 0.0,
+    estimator: EstimatorLike = "kalman",
+    units: Literal["px/s²", "px/period²"] = "px/s²",
+) -> FloatArray:
+    """Steady error of the loop with feed-forward while the marker's image motion ramps: ``(α/β)·a/λ``.
+
+    A marker at constant image velocity (``w`` constant) leaves no steady error (``H(1) = 0``),
+    where the loop without feed-forward keeps ``w/λ`` (`steady_state_error`).  A ramp of ``w``
+    (``w_k = w_0 + a·k``: a constant image acceleration ``a`` [px/period²], the position a
+    parabola) leaves, by the final value theorem, ``e_ss = (α/β)·a/λ`` for every stable ``δ``:
+    ``a/λ`` with the finite difference (its prediction is one period old), ``≈ 1.12·a/λ`` with the
+    default Kalman filter (its velocity lags more).  Without feed-forward the error grows without
+    bound under a ramp.
+
+    Parameters
+    ----------
+    image_acceleration
+        Constant change of ``w`` per period (``w_k − w_{k−1}``), any shape: px/s²
+        (``units="px/s²"``, converted with ``a = acceleration·ΔT²``) or px/period².  Same sign
+        convention as ``w``.
+    gain
+        Loop gain ``λ`` > 0 (dimensionless).
+    dt
+        Control period ``ΔT`` [s], > 0.
+    tau
+        Compute time ``τ`` [s], ``0 <= tau < dt``; only decides stability.
+    estimator
+        The estimate (`estimator_gains`).
+    units
+        Units of ``image_acceleration``.
+
+    Returns
+    -------
+    e_ss : ndarray
+        The steady error [px], shaped like ``image_acceleration``; NaN everywhere if the loop is not
+        asymptotically stable (``λ >= feedforward_max_stable_gain(τ/ΔT)``).
+
+    Raises
+    ------
+    TimingError
+        If ``dt <= 0``, ``tau < 0`` or ``tau >= dt``.
+    RangeError
+        If ``gain <= 0``, or ``estimator`` or ``units`` is unknown.
+    NonFiniteError
+        If an argument is NaN or inf.
+    """
+    loop, period = _loop(gain, dt, tau, estimator)
+    a = _per_period(image_acceleration, "image_acceleration", units, ("px/s²", "px/period²"), period)
+    return np.asarray(_ramp_factor(loop) * a)
+
+
+def _ramp_factor(loop: _Loop) -> float:
+    """``α/(βλ)``, or NaN for an unstable loop."""
+    return loop.alpha / (loop.beta * loop.gain) if loop.gain < _ff_max_gain(loop) else float("nan")
+
+
+def _start_gains(loop: _Loop, n: int) -> FloatArray:
+    """``(n, 2)`` the estimate's gains ``(α_k, β_k)`` when it starts at sample 0 (row 0 unused).
+
+    The finite difference has its gains from its first difference on; a `ConstantVelocityKalman`
+    starts from the covariance ``diag(r², 10⁴)`` and runs its Riccati recursion.
+    """
+    if loop.noise is None:
+        return np.ones((n, 2))
+    q, r = loop.noise
+    F = np.array([[1.0, 1.0], [0.0, 1.0]])
+    Q = q * q * np.array([[0.25, 0.5], [0.5, 1.0]])
+    P = np.diag([r * r, _KALMAN_START_VELOCITY_VARIANCE])
+    gains = np.full((n, 2), np.nan)
+    for k in range(1, n):
+        prior = F @ P @ F.T + Q
+        K = prior[:, 0] / (prior[0, 0] + r * r)
+        P = prior - np.outer(K, prior[0, :])
+        gains[k] = K
+    return gains
+
+
+def predicted_feedforward_error(
+    w: ArrayLike, gain: float, dt: float, *, tau: float = 0.0, estimator: EstimatorLike = "kalman"
+) -> TrackingPrediction:
+    """The linear loop's error with a target-motion estimate, for a per-period marker image motion ``w``.
+
+    A direct recursion of the loop (module docstring) with the estimate started as qpservo's are at
+    sample 0: no prediction there (so ``w[0]`` is an initial error, not a motion), a prediction from
+    sample 1 on, with the Kalman filter's time-varying gains from its start covariance
+    ``diag(r², 10⁴)``.  The estimators' restarts (a lost point, a jump) are not modelled.
+
+    Parameters
+    ----------
+    w
+        Marker image motion per period [px], shape (N,) or (N, m), N >= 1, as in
+        `predicted_tracking_error` (an initial error goes into ``w[0]``).
+    gain
+        Loop gain ``λ`` > 0 (dimensionless).
+    dt
+        Control period ``ΔT`` [s], > 0.
+    tau
+        Compute time ``τ`` [s], ``0 <= tau < dt`` (``tau=0`` models qpservo's simulation).
+    estimator
+        The estimate (`estimator_gains`).
+
+    Returns
+    -------
+    TrackingPrediction
+        ``t`` (N,) [s]; ``e`` shaped like ``w`` [px]; ``e_ss`` shaped like ``w`` [px]: the
+        quasi-static ramp error ``(α/β)·(w[k] − w[k−1])/λ`` of `feedforward_steady_state_error`
+        (0 at ``k = 0``), NaN if the loop is unstable.
+
+    Raises
+    ------
+    ShapeError
+        If ``w`` is not 1-D or 2-D, or is empty.
+    RangeError
+        If ``gain <= 0``, or ``estimator`` is unknown.
+    NonFiniteError
+        If ``w`` or a scalar argument holds NaN or inf.
+    TimingError
+        If ``dt <= 0``, ``tau < 0`` or ``tau >= dt``.
+    """
+    motion = _motion(w)
+    loop, period = _loop(gain, dt, tau, estimator)
+    n = motion.shape[0]
+    columns = motion.reshape(n, -1)
+    gains = _start_gains(loop, n)
+    lam, d = loop.gain, loop.delta
+    e = np.empty_like(columns)
+    e_prev, u1, u2, r, v = (np.zeros(columns.shape[1]) for _ in range(5))
+    for k in range(n):
+        e_k = e_prev - (1.0 - d) * u1 - d * u2 + columns[k]
+        if k > 0:
+            nu = columns[k] + d * (u1 - u2) - r - v
+            r = -(1.0 - gains[k, 0]) * nu
+            v = v + gains[k, 1] * nu
+        e[k] = e_k
+        e_prev, u2, u1 = e_k, u1, lam * e_k + v
+    change = np.diff(motion, axis=0, prepend=motion[:1])
+    t = period * np.arange(n, dtype=np.float64)
+    return TrackingPrediction(t=t, e=e.reshape(motion.shape), e_ss=_ramp_factor(loop) * change)

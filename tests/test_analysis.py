@@ -8,6 +8,7 @@ import pytest
 
 from qpservo import analysis as an
 from qpservo.errors import NonFiniteError, QpservoError, RangeError, ShapeError, TimingError
+from qpservo.estimation import ConstantVelocityKalman, FiniteDifference
 
 DT = 0.04  # s, an arbitrary control period
 
@@ -266,3 +267,210 @@ def test_other_bad_arguments() -> None:
         an.constant_velocity_segments([0.0, 1.0], min_length=0)
     with pytest.raises(RangeError):
         an.stable_gain_table(num=0)
+
+
+# ----------------------------------------------------------------------------- feed-forward
+
+ESTIMATORS = ["finite_difference", "kalman"]
+
+
+def make_estimator(name: str, jump: float = 50.0) -> FiniteDifference | ConstantVelocityKalman:
+    return FiniteDifference(jump=jump) if name == "finite_difference" else ConstantVelocityKalman(jump=jump)
+
+
+def scalar_servo_loop(estimator: object, gain: float, delta: float, w: np.ndarray) -> np.ndarray:
+    """One pixel coordinate servoed as `ImageServo` does, with the real estimator object.
+
+    The pixel ``s`` (target 0, so ``e = −s``) moves by the marker's ``−w`` and by the part of the
+    commands executed in the period, ``(1 − δ) dU_{k−1} + δ dU_{k−2}``; the servo commands
+    ``dU = λe − ŝ`` and tells the estimate that its last step moved the pixel by the whole ``dU``.
+    """
+    s = np.zeros((1, 2))
+    u1 = u2 = 0.0
+    explained = None
+    e = np.empty(len(w))
+    for k in range(len(w)):
+        s = s - w[k] + (1.0 - delta) * u1 + delta * u2
+        e[k] = -s[0, 0]
+        estimator.update(s.copy(), explained)  # type: ignore[attr-defined]
+        predicted = estimator.predict()  # type: ignore[attr-defined]
+        u = gain * e[k] - (0.0 if predicted is None else predicted[0, 0])
+        explained = np.full((1, 2), u)
+        u2, u1 = u1, u
+    return e
+
+
+def ramp_w(n: int = 400, start_error: float = 3.0, w0: float = 0.5, a: float = 0.02) -> np.ndarray:
+    """An initial error, then a motion ramping at ``a`` px/period² (constant image acceleration)."""
+    return np.concatenate([[start_error], w0 + a * np.arange(1, n)])
+
+
+def test_kalman_gains_are_the_filters_own() -> None:
+    """Closed form = python-control's Riccati solution = what ConstantVelocityKalman converges to."""
+    for q, r in [(1.0, 0.5), (0.1, 2.0), (5.0, 0.5)]:
+        closed = an.kalman_gains(q, r)
+        np.testing.assert_allclose(closed, an.kalman_gains(q, r, method="riccati"), rtol=1e-9)
+        kf = ConstantVelocityKalman(process_noise=q, measurement_noise=r)
+        kf.update(np.zeros((1, 2)), None)
+        for _ in range(300):
+            kf.update(np.zeros((1, 2)), np.zeros((1, 2)))
+        p00, p01, p11 = kf._P  # the filter's posterior covariance; its next gain from the prior
+        q00, q01, _ = kf._Q
+        prior00, prior01 = p00 + 2 * p01 + p11 + q00, p01 + p11 + q01
+        np.testing.assert_allclose(closed, [prior00 / (prior00 + r * r), prior01 / (prior00 + r * r)], rtol=1e-9)
+        assert closed.beta**2 / (1.0 - closed.alpha) == pytest.approx((q / r) ** 2)
+    assert an.estimator_gains("finite_difference") == (1.0, 1.0) == an.estimator_gains(FiniteDifference())
+    assert an.estimator_gains("kalman") == an.kalman_gains(1.0, 0.5)
+    kf = ConstantVelocityKalman(process_noise=3.0, measurement_noise=0.7)
+    assert an.estimator_gains(kf) == an.kalman_gains(3.0, 0.7)
+
+
+@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize(("gain", "delta"), [(1.0, 0.0), (0.5, 0.2), (0.8, 0.3), (0.4, 0.6)])
+def test_prediction_is_the_real_estimator_in_the_loop(name: str, gain: float, delta: float) -> None:
+    """predicted_feedforward_error = the servo's arithmetic with the estimator objects themselves."""
+    w = ramp_w()
+    e = scalar_servo_loop(make_estimator(name), gain, delta, w)
+    pred = an.predicted_feedforward_error(w, gain, DT, tau=delta * DT, estimator=name)
+    np.testing.assert_allclose(pred.e, e, rtol=0, atol=1e-9)
+    # the steady ramp error (α/β)·a/λ, reached by both
+    e_ss = an.feedforward_steady_state_error(0.02, gain, DT, tau=delta * DT, estimator=name, units="px/period²")
+    assert e[-1] == pytest.approx(float(e_ss), rel=1e-4)
+    np.testing.assert_allclose(pred.e_ss[2:], e_ss)  # w[1] − w[0] includes the start error
+
+
+@pytest.mark.parametrize("name", ESTIMATORS)
+def test_ramp_error_formula(name: str) -> None:
+    alpha, beta = an.estimator_gains(name)
+    for gain, delta in [(1.0, 0.0), (0.3, 0.1), (0.7, 0.25)]:
+        e_ss = an.feedforward_steady_state_error(
+            [0.1, -0.2], gain, DT, tau=delta * DT, estimator=name, units="px/period²"
+        )
+        np.testing.assert_allclose(e_ss, np.array([0.1, -0.2]) * alpha / (beta * gain), rtol=1e-12)
+    # px/s²: a = acceleration·ΔT²
+    per_s = an.feedforward_steady_state_error(100.0, 1.0, DT, estimator=name)
+    assert per_s == pytest.approx(100.0 * DT**2 * alpha / beta)
+    # no steady state in an unstable loop
+    assert np.isnan(an.feedforward_steady_state_error(1.0, 2.5, DT, estimator=name, units="px/period²"))
+    assert np.isnan(an.predicted_feedforward_error(ramp_w(5), 2.5, DT, estimator=name).e_ss).all()
+    if name == "finite_difference":
+        assert an.feedforward_steady_state_error(1.0, 1.0, DT, estimator=name, units="px/period²") == 1.0
+
+
+@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize("delta", [0.0, 0.15, 0.4])
+def test_feedforward_system_agrees_with_python_control(name: str, delta: float) -> None:
+    gain, tau = 0.6, delta * DT
+    ss = an.feedforward_loop_system(gain, DT, tau=tau, estimator=name)
+    tf = an.feedforward_loop_system(gain, DT, tau=tau, estimator=name, form="tf")
+    assert ss.nstates == 5 and ss.dt == tf.dt == DT
+    chi = an.feedforward_characteristic_polynomial(gain, DT, tau=tau, estimator=name)
+    np.testing.assert_allclose(tf.den[0][0], chi)
+    # the state matrix's eigenvalues: the roots of χ and j poles at 0
+    eig = np.linalg.eigvals(ss.A)
+    roots = np.roots(chi)
+    extra = np.sort_complex(eig[np.argsort(np.abs(eig))][: 5 - roots.size])
+    np.testing.assert_allclose(np.abs(extra), 0.0, atol=1e-6)
+    np.testing.assert_allclose(np.sort(np.abs(eig))[5 - roots.size :], np.sort(np.abs(roots)), atol=1e-7)
+    np.testing.assert_allclose(
+        np.abs(an.feedforward_loop_poles(gain, DT, tau=tau, estimator=name)), -np.sort(-np.abs(roots)), atol=1e-9
+    )
+    # same transfer: frequency responses agree, and H(1) = 0 (a constant motion leaves no error)
+    for z in [np.exp(0.3j), np.exp(2.0j), -0.5 + 0.1j]:
+        assert complex(ss(z)) == pytest.approx(complex(tf(z)), abs=1e-9)
+    assert abs(float(np.real(control.dcgain(ss)))) < 1e-9
+    # forced response (warm filter, from rest) of a ramp without start error settles at (α/β)·a/λ
+    w = 0.01 * np.arange(300.0)
+    out = control.forced_response(ss, timepts=DT * np.arange(300), inputs=w).outputs
+    e_ss = an.feedforward_steady_state_error(0.01, gain, DT, tau=tau, estimator=name, units="px/period²")
+    assert float(np.ravel(out)[-1]) == pytest.approx(float(e_ss), rel=1e-6)
+    # ... and equals the loop written out with constant gains
+    alpha, beta = an.estimator_gains(name)
+    e_prev = u1 = u2 = r = v = 0.0
+    hand = []
+    for wk in w:
+        e_k = e_prev - (1 - delta) * u1 - delta * u2 + wk
+        nu = wk + delta * (u1 - u2) - r - v
+        r, v = -(1 - alpha) * nu, v + beta * nu
+        hand.append(e_k)
+        e_prev, u2, u1 = e_k, u1, gain * e_k + v
+    np.testing.assert_allclose(np.ravel(out), hand, atol=1e-9)
+
+
+def test_estimator_system() -> None:
+    g = an.estimator_system(DT, estimator="kalman")
+    assert float(np.real(control.dcgain(g))) == pytest.approx(1.0)
+    fd = an.estimator_system(DT, estimator="finite_difference")
+    assert complex(fd(np.exp(0.7j))) == pytest.approx(1.0)
+
+
+def brute_force_max_gain(name: str, delta: float, step: float = 1e-3) -> float:
+    """The last gain of a grid before the first whose χ has a root on or outside the unit circle."""
+    for gain in np.arange(1, 10001) * step:
+        chi = an.feedforward_characteristic_polynomial(gain, DT, tau=delta * DT, estimator=name)
+        if np.abs(np.roots(chi)).max() >= 1.0:
+            return float(gain - step)
+    return float("inf")
+
+
+@pytest.mark.parametrize("name", ESTIMATORS)
+@pytest.mark.parametrize("delta", [0.0, 0.05, 0.135, 0.3, 0.6, 0.9])
+def test_feedforward_max_stable_gain(name: str, delta: float) -> None:
+    lam_max = an.feedforward_max_stable_gain(delta, estimator=name)
+    tau = delta * DT
+
+    def radius(gain: float) -> float:
+        return float(np.abs(an.feedforward_loop_poles(gain, DT, tau=tau, estimator=name)).max())
+
+    assert radius(lam_max * (1 - 1e-6)) < 1.0 < radius(lam_max * (1 + 1e-6))
+    for gain in np.linspace(0.01, lam_max * 0.999, 12):
+        assert radius(float(gain)) < 1.0
+    if delta in (0.05, 0.3, 0.9):
+        step = lam_max / 500
+        assert lam_max - 2 * step <= brute_force_max_gain(name, delta, step=step) <= lam_max
+
+
+def test_feedforward_max_stable_gain_closed_form() -> None:
+    fd = "finite_difference"
+    assert an.feedforward_max_stable_gain(0.0, estimator=fd) == 2.0
+    assert an.feedforward_max_stable_gain(0.0, estimator="kalman") == 2.0
+    assert an.feedforward_max_stable_gain(0.1, estimator=fd) == pytest.approx(2.4 / 0.8)
+    assert an.feedforward_max_stable_gain(0.5, estimator=fd) == pytest.approx(0.5 / 0.75)
+    # λ = 1 is marginal at δ = (3 − √5)/2
+    assert an.feedforward_max_stable_gain((3 - 5**0.5) / 2, estimator=fd) == pytest.approx(1.0)
+    # a fast filter (α/β < 1) has no stable gain once δ >= α/β
+    fast = ConstantVelocityKalman(process_noise=5.0, measurement_noise=0.5)
+    alpha, beta = an.estimator_gains(fast)
+    assert alpha / beta < 0.7
+    assert an.feedforward_max_stable_gain(0.95 * alpha / beta, estimator=fast) > 0.0
+    assert an.feedforward_max_stable_gain(1.05 * alpha / beta, estimator=fast) == 0.0
+    assert np.abs(an.feedforward_loop_poles(1e-3, DT, tau=1.05 * alpha / beta * DT, estimator=fast)).max() > 1.0
+    _, with_ff = an.feedforward_stable_gain_table([0.0, 0.2, 0.5], estimator=fd)
+    np.testing.assert_allclose(with_ff, [2.0, 0.8 / 0.36, 0.5 / 0.75])
+    assert an.feedforward_stable_gain_table(num=4, estimator="kalman")[0].tolist() == [0.0, 0.25, 0.5, 0.75]
+
+
+def test_feedforward_bad_arguments() -> None:
+    cases = [
+        (lambda: an.estimator_gains("alpha-beta"), RangeError, "estimator"),  # type: ignore[arg-type]
+        (lambda: an.estimator_gains(object()), RangeError, "estimator"),  # type: ignore[arg-type]
+        (lambda: an.kalman_gains(-1.0), RangeError, "process_noise"),
+        (lambda: an.kalman_gains(1.0, 0.0), RangeError, "measurement_noise"),
+        (lambda: an.kalman_gains(float("nan")), NonFiniteError, "process_noise"),
+        (lambda: an.kalman_gains(method="exact"), RangeError, "method"),  # type: ignore[arg-type]
+        (lambda: an.feedforward_loop_system(0.0, DT), RangeError, "gain"),
+        (lambda: an.feedforward_loop_system(1.0, DT, tau=DT), TimingError, "dt"),
+        (lambda: an.feedforward_loop_system(1.0, DT, form="zpk"), RangeError, "form"),  # type: ignore[arg-type]
+        (lambda: an.feedforward_max_stable_gain(1.0), TimingError, "delta"),
+        (lambda: an.feedforward_max_stable_gain(0.1, tol=0.0), RangeError, "tol"),
+        (lambda: an.feedforward_stable_gain_table(num=0), RangeError, "num"),
+        (lambda: an.feedforward_steady_state_error(1.0, 1.0, DT, units="px"), RangeError, "units"),  # type: ignore[arg-type]
+        (lambda: an.feedforward_steady_state_error([np.inf], 1.0, DT), NonFiniteError, "image_acceleration"),
+        (lambda: an.predicted_feedforward_error([], 1.0, DT), ShapeError, "w"),
+        (lambda: an.predicted_feedforward_error(np.zeros((2, 2, 2)), 1.0, DT), ShapeError, "w"),
+        (lambda: an.predicted_feedforward_error([1.0, np.nan], 1.0, DT), NonFiniteError, "w"),
+        (lambda: an.predicted_feedforward_error([1.0], 1.0, DT, estimator="kf"), RangeError, "estimator"),  # type: ignore[arg-type]
+    ]
+    for call, error, name in cases:
+        with pytest.raises(error, match=rf"^{name}\b"):
+            call()

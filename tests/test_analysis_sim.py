@@ -18,9 +18,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from qpservo import ImageServo
 from qpservo import analysis as an
+from qpservo.estimation import ConstantVelocityKalman, FiniteDifference
 from qpservo.models import pa10, pa10_camera
-from qpservo.sequences import load_sequence, marker_points
+from qpservo.sequences import MARKER_START, load_sequence, marker_points
 from qpservo.sim import simulate
 from qpservo.solvers import QP, PseudoInverse
 from qpservo.trace import Trace
@@ -170,3 +172,158 @@ def test_fixed_depth_is_why_depth_true_is_used() -> None:
     e_exact, w_exact = simulated_error(exact)[last], marker_motion(exact)[last]
     ratio_exact = np.linalg.norm(e_exact, axis=1) / np.linalg.norm(w_exact, axis=1)
     assert np.abs(ratio_exact - 1.0).max() < 0.01
+
+
+# ----------------------------------------------------------------------------- feed-forward
+#
+# The marker accelerates across the image (a constant image acceleration: w ramps), and the servo
+# cancels a target-motion estimate. qpservo.sim completes every step within its period, so there
+# τ drops out at the samples (δ = 0, checked below); for δ = τ/ΔT > 0 the test drives the same
+# ImageServo on a robot that executes each command as a velocity held for one period from τ after
+# the sample, (1 − δ)·dq_k + δ·dq_{k−1} per period (`delayed_loop`).
+
+ACCELERATION = 0.5  # designed image acceleration [px/period²]
+FF_GAIN = 0.5
+RAMP_STEPS = 30
+SETTLED = slice(12, 24)  # settled, and before the image acceleration drifts with the camera's motion
+
+
+def accelerating_poses(a_px: float = ACCELERATION, steps: int = RAMP_STEPS) -> np.ndarray:
+    """``(steps, 4, 4)``: the marker from its start pose, translating along the camera's x axis at a
+    constant acceleration of ``a_px`` px/period² at the start depth (0.5 m)."""
+    k = np.arange(steps)
+    poses = np.repeat(MARKER_START[None], steps, axis=0)
+    axis = ROBOT.camera_pose(ROBOT.home)[:3, 0]
+    poses[:, :3, 3] += np.outer(0.5 * a_px * 0.5 / CAMERA.fx * k**2, axis)
+    return poses
+
+
+def estimator(name: str) -> FiniteDifference | ConstantVelocityKalman:
+    return FiniteDifference() if name == "finite_difference" else ConstantVelocityKalman()
+
+
+def motion_along(trace: Trace, poses: np.ndarray) -> np.ndarray:
+    """`marker_motion` for any sequence of poses."""
+    w = np.empty((trace.steps, 2))
+    w[0] = trace.target[0] - trace.pixels[0, 0]
+    for k in range(1, trace.steps):
+        w[k] = -(trace.pixels[k, 0] - project(trace.q[k - 1], poses[k - 1])[0])
+    return w
+
+
+def delayed_loop(
+    name: str, gain: float, delta: float, poses: np.ndarray, target: np.ndarray | None = None, give_up: float = 40.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(e, w)`` (K, 2) [px] of the servo with feed-forward on a robot with actuation latency δ.
+
+    Stops once the error exceeds ``give_up`` px (diverged; the rest is NaN).
+    """
+    q = ROBOT.home.copy()
+    goal = project(q, poses[0])[0] if target is None else target
+    servo = ImageServo(
+        ROBOT, CAMERA, PseudoInverse("scale"), target=goal[None], gain=gain, depth="true", feedforward=estimator(name)
+    )
+    pending = np.zeros(ROBOT.n)
+    e = np.full((poses.shape[0], 2), np.nan)
+    w = np.full((poses.shape[0], 2), np.nan)
+    for k in range(poses.shape[0]):
+        uv, z = project(q, poses[k])
+        e[k] = goal - uv
+        w[k] = e[k] if k == 0 else -(uv - project(q, poses[k - 1])[0])
+        if np.linalg.norm(e[k]) > give_up:
+            break
+        dq = servo.step(q, uv[None], dt=DT, tau=delta * DT, depths=[z]).step.dq
+        q = ROBOT.integrate(q, (1.0 - delta) * dq + delta * pending)
+        pending = dq
+    return e, w
+
+
+def check_ramp_error(e: np.ndarray, w: np.ndarray, name: str, delta: float) -> float:
+    """The settled error against (α/β)·a/λ for the measured image acceleration; the relative error."""
+    a = np.diff(w, axis=0)[SETTLED].mean(axis=0)
+    predicted = an.feedforward_steady_state_error(a, FF_GAIN, DT, tau=delta * DT, estimator=name, units="px/period²")
+    settled = e[SETTLED].mean(axis=0)
+    miss = float(np.linalg.norm(settled - predicted) / np.linalg.norm(predicted))
+    assert miss <= 0.10, (name, delta, settled, predicted)
+    # step by step too, the estimator's start included
+    trace = an.predicted_feedforward_error(w, FF_GAIN, DT, tau=delta * DT, estimator=name).e
+    assert np.abs(trace - e).max() <= 0.10 * np.linalg.norm(predicted)
+    return miss
+
+
+@pytest.mark.parametrize("name", ["finite_difference", "kalman"])
+def test_feedforward_ramp_error_in_the_simulation(name: str) -> None:
+    """qpservo.sim (δ = 0 for any τ): the settled error is (α/β)·a/λ within 10 %."""
+    poses = accelerating_poses()
+    traces = [
+        simulate(
+            ROBOT,
+            CAMERA,
+            poses,
+            1,
+            solver=QP("daqp"),
+            dt=DT,
+            tau=tau,
+            gain=FF_GAIN,
+            depth="true",
+            feedforward=estimator(name),
+            marker_start=poses[0],
+        )
+        for tau in (0.0, 0.5 * DT)
+    ]
+    # τ only sets the time left for motion: with no bound active the runs are the same (δ = 0)
+    for trace in traces:
+        assert (trace.active_bounds == 0).all() and not trace.lost.any()
+    np.testing.assert_allclose(traces[1].pixels, traces[0].pixels, atol=1e-9)
+    w = motion_along(traces[0], poses)
+    e = traces[0].target[0] - traces[0].pixels[:, 0]
+    assert abs(np.diff(w[:, 0])[SETTLED].mean()) > 0.45  # the ramp is there: ≈ 0.5 px/period²
+    check_ramp_error(e, w, name, 0.0)
+    # without feed-forward the error grows with the motion instead (w/λ)
+    plain = simulate(
+        ROBOT, CAMERA, poses, 1, solver=QP("daqp"), dt=DT, gain=FF_GAIN, depth="true", marker_start=poses[0]
+    )
+    assert np.linalg.norm(plain.target[0] - plain.pixels[SETTLED.stop, 0]) > 5 * np.linalg.norm(e[SETTLED.stop])
+
+
+def test_delayed_loop_at_zero_delay_is_the_simulation() -> None:
+    poses = accelerating_poses()
+    e, _ = delayed_loop("kalman", FF_GAIN, 0.0, poses)
+    trace = simulate(
+        ROBOT,
+        CAMERA,
+        poses,
+        1,
+        solver=PseudoInverse("scale"),
+        dt=DT,
+        gain=FF_GAIN,
+        depth="true",
+        feedforward=ConstantVelocityKalman(),
+        marker_start=poses[0],
+    )
+    np.testing.assert_allclose(e, trace.target[0] - trace.pixels[:, 0], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["finite_difference", "kalman"])
+@pytest.mark.parametrize("delta", [0.2, 0.4])
+def test_feedforward_ramp_error_with_latency(name: str, delta: float) -> None:
+    e, w = delayed_loop(name, FF_GAIN, delta, accelerating_poses())
+    assert not np.isnan(e).any()
+    check_ramp_error(e, w, name, delta)
+
+
+@pytest.mark.parametrize("name", ["finite_difference", "kalman"])
+@pytest.mark.parametrize("delta", [0.0, 0.2, 0.4])
+def test_feedforward_stability_range_against_latency(name: str, delta: float) -> None:
+    """A gain 10 % inside the predicted range settles, 10 % outside diverges (static marker, 3.6 px start)."""
+    lam_max = an.feedforward_max_stable_gain(delta, estimator=name)
+    static = np.repeat(MARKER_START[None], 150, axis=0)
+    goal = project(ROBOT.home, MARKER_START)[0] + [3.0, -2.0]
+    inside, _ = delayed_loop(name, 0.9 * lam_max, delta, static, target=goal)
+    outside, _ = delayed_loop(name, 1.1 * lam_max, delta, static, target=goal)
+    start = np.linalg.norm(inside[0])
+    assert np.linalg.norm(inside[-10:], axis=1).max() < 0.1 * start
+    assert np.nanmax(np.linalg.norm(outside, axis=1)) > 10 * start
+    if delta > 0.0:
+        # the range differs from the loop's without feed-forward: narrower or wider, as predicted
+        assert abs(lam_max - an.max_stable_gain(delta)) > 0.1 * lam_max
