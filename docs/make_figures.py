@@ -1,7 +1,7 @@
 """Generate the documentation's figures: the tutorial's, the home page's, the detection overlay and the animations.
 
     python docs/make_figures.py                          # everything (about a minute)
-    python docs/make_figures.py --only detection         # one group: tutorial, home, detection, animations
+    python docs/make_figures.py --only detection   # one group: tutorial, home, detection, cases, animations
 
 * ``tutorial``: what the tutorial's own code blocks save. The script runs the ```python blocks of
   docs/tutorial.md in order in a temporary directory and copies the PNGs they write to
@@ -11,6 +11,9 @@
 * ``detection``: docs/figures/vision/detection_marker_color_01.png, `qpservo.vision.detect_marker1`
   on a real photo (tests/data/photos/marker_color/marker_color_01.png) drawn by
   `qpservo.plotting.plot_detection`: the found centres and their order.
+* ``cases``: docs/figures/cases/panda_image_paths.png, the Standard cases page's Panda run with a
+  cautious 0.5 rad/s velocity limit, drawn by `qpservo.plotting.plot_image_paths` (the image border,
+  the targets, baseline and QP), ΔT = 20 ms.
 * ``animations``: docs/figures/animations/*.gif, `python -m benchmarks.animate` of the baseline
   against the QP where the baseline loses the marker (medium at ΔT = 10 ms, fast at 20 ms).
 """
@@ -35,7 +38,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from qpservo.models import pa10, pa10_camera
-from qpservo.plotting import plot_detection, plot_error
+from qpservo.plotting import plot_detection, plot_error, plot_image_paths
 from qpservo.sim import simulate
 from qpservo.solvers import QP, PseudoInverse
 
@@ -43,6 +46,7 @@ DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 OUT = DOCS / "figures" / "tutorial"
 VISION_OUT = DOCS / "figures" / "vision"
+CASES_OUT = DOCS / "figures" / "cases"
 ANIMATION_OUT = DOCS / "figures" / "animations"
 PHOTO = ROOT / "tests" / "data" / "photos" / "marker_color" / "marker_color_01.png"
 PYTHON_BLOCK = re.compile(r"^```python[^\n]*\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
@@ -109,6 +113,38 @@ def detection_figure() -> list[Path]:
     return [path]
 
 
+def cases_figure() -> list[Path]:
+    """The Panda's figure-eight in the image plane at 0.5 rad/s: the 2016 baseline against the QP."""
+    from importlib.resources import as_file, files
+
+    import numpy as np
+
+    from qpservo.models import PANDA_HOME, PANDA_MARKER_START, panda_camera, panda_marker_poses
+    from qpservo.robot import Robot
+
+    with as_file(files("qpservo") / "data" / "panda.urdf") as urdf:
+        robot = Robot.from_urdf(urdf, camera_frame="camera", home=PANDA_HOME, velocity_limits=np.full(7, 0.5))
+    camera = panda_camera()
+    traces = [
+        simulate(robot, camera, panda_marker_poses(), 3, solver=s, dt=0.02, marker_start=PANDA_MARKER_START)
+        for s in (PseudoInverse(), QP("daqp"))
+    ]
+    path = CASES_OUT / "panda_image_paths.png"
+    fig = plot_image_paths(
+        traces,
+        width=camera.width,
+        height=camera.height,
+        labels=[
+            f"2016 baseline (pinv-scale), max {traces[0].summary()['max_error_after_start_px']:.0f} px",
+            f"QP (qp-daqp), max {traces[1].summary()['max_error_after_start_px']:.0f} px",
+        ],
+        title="Image-plane paths [px]: Panda figure-eight, 3 points, ΔT = 20 ms, v_max = 0.5 rad/s",
+        path=path,
+    )
+    plt.close(fig)
+    return [path]
+
+
 def animations() -> list[Path]:
     """The baseline against the QP, as GIFs (``python -m benchmarks.animate``)."""
     ANIMATION_OUT.mkdir(parents=True, exist_ok=True)
@@ -125,6 +161,7 @@ GROUPS: dict[str, Callable[[], list[Path]]] = {
     "tutorial": tutorial_figures,
     "home": home_figure,
     "detection": detection_figure,
+    "cases": cases_figure,
     "animations": animations,
 }
 

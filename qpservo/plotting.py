@@ -19,6 +19,7 @@ Importing this module imports matplotlib; ``import qpservo`` does not.
 from __future__ import annotations
 
 import csv
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from os import PathLike
 from pathlib import Path
@@ -152,9 +153,27 @@ def _run_label(trace: Trace) -> str:
     return ", ".join(part for part in parts if part)
 
 
+def _wrap_title(text: str, width: int) -> str:
+    """``text`` on lines of at most about ``width`` characters, broken only after ", " or ": "
+    (so a quantity and its unit, "ΔT = 10 ms", stay on one line)."""
+    if len(text) <= width or "\n" in text:
+        return text
+    pieces = re.split(r"(?<=[,:]) ", text)
+    lines = [pieces[0]]
+    for piece in pieces[1:]:
+        if len(lines[-1]) + 1 + len(piece) <= width:
+            lines[-1] += " " + piece
+        else:
+            lines.append(piece)
+    return "\n".join(lines)
+
+
 def _title(fig: Figure, title: str | None, default: str) -> None:
-    """The figure's title: the axes title of a one-panel figure, else a title over the panels."""
-    text = default if title is None else title
+    """The figure's title: the axes title of a one-panel figure, else a title over the panels.
+
+    A title longer than the figure is wide is wrapped after a comma or a colon.
+    """
+    text = _wrap_title(default if title is None else title, int(fig.get_figwidth() * 10))
     if len(fig.axes) == 1:
         fig.axes[0].set_title(text)
     else:

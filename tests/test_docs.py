@@ -139,10 +139,27 @@ def test_figures_exist_and_are_small() -> None:
         referenced |= set(re.findall(r"\]\((figures/[^)\s]+)\)", (DOCS / name).read_text(encoding="utf-8")))
     assert referenced, "no page shows a generated figure"
     for rel in sorted(referenced):
+        if rel.startswith("figures/animations/"):
+            continue  # test_animations_are_in_the_docs_and_small
         assert rel.startswith("figures/tutorial/"), f"{rel}: docs/make_figures.py writes to figures/tutorial/"
         fig = DOCS / rel
         assert fig.is_file(), f"{rel} is missing: run `python docs/make_figures.py`"
         assert fig.stat().st_size <= 150_000, f"{rel} is {fig.stat().st_size} bytes (> 150 KB)"
+
+
+def test_animations_are_in_the_docs_and_small() -> None:
+    """The servo's GIFs are shown on the home and Benchmarks pages, each at most 3 MB."""
+    shown: dict[str, set[str]] = {}
+    for page in sorted(DOCS.glob("*.md")):
+        for rel in re.findall(r"\]\((figures/animations/[^)\s]+\.gif)\)", page.read_text(encoding="utf-8")):
+            shown.setdefault(rel, set()).add(page.name)
+    pages_with_gifs = set().union(*shown.values()) if shown else set()
+    assert {"index.md", "benchmarks.md"} <= pages_with_gifs, f"pages showing an animation: {sorted(pages_with_gifs)}"
+    for rel in sorted(shown):
+        gif = DOCS / rel
+        assert gif.is_file(), f"{rel} is missing: run `python docs/make_figures.py --only animations`"
+        assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a"), f"{rel} is not a GIF"
+        assert gif.stat().st_size <= 3_000_000, f"{rel} is {gif.stat().st_size / 1e6:.2f} MB (> 3 MB)"
 
 
 # ----------------------------------------------------------------------------- the built site

@@ -407,3 +407,15 @@ def test_plot_detection_draws_the_order(tmp_path: Path) -> None:
         plotting.plot_detection(image[:, :, :2], detection)
     with pytest.raises(ShapeError):
         plotting.plot_detection(image, np.zeros((4, 3)))
+
+
+def test_long_titles_wrap_after_a_comma_and_keep_units_whole(traces: dict[str, Trace]) -> None:
+    """A title wider than its figure wraps after ", " or ": ", never inside "ΔT = 20 ms"."""
+    title = "Image-plane paths [px]: Panda figure-eight, 3 points, ΔT = 20 ms, v_max = 0.5 rad/s, τ = 0 ms"
+    fig = plotting.plot_image_paths(list(traces.values()), width=1024, height=768, title=title)
+    shown = fig.axes[0].get_title()
+    assert "\n" in shown and shown.replace("\n", " ") == title
+    assert all(len(line) <= int(fig.get_figwidth() * 10) for line in shown.splitlines())
+    assert any("ΔT = 20 ms" in line for line in shown.splitlines())
+    short = plotting.plot_error(list(traces.values()), title="Slow, 3 points, ΔT = 10 ms")
+    assert short.axes[0].get_title() == "Slow, 3 points, ΔT = 10 ms"
