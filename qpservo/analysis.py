@@ -292,7 +292,7 @@ def loop_system(
     ------
     TimingError
         If ``dt <= 0``, ``tau < 0`` or ``tau >= dt``.
-    ShapeError
+    RangeError
         If ``gain <= 0`` or ``form`` is unknown.
     NonFiniteError
         If an argument is NaN or inf.

@@ -327,3 +327,27 @@ def test_feedforward_stability_range_against_latency(name: str, delta: float) ->
     if delta > 0.0:
         # the range differs from the loop's without feed-forward: narrower or wider, as predicted
         assert abs(lam_max - an.max_stable_gain(delta)) > 0.1 * lam_max
+
+
+def test_docs_page_runs() -> None:
+    """docs/analysis.md's python blocks run in order, and each prints its "Output" block exactly."""
+    import contextlib
+    import io
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "analysis.md").read_text(encoding="utf-8")
+    fence = re.compile(r"^```(\w*)([^\n]*)\n(.*?)^```[ \t]*$", re.MULTILINE | re.DOTALL)
+    blocks = list(fence.finditer(text))
+    namespace: dict[str, object] = {}
+    checked = 0
+    for block, after in zip(blocks, [*blocks[1:], None], strict=True):
+        if block.group(1) != "python":
+            continue
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            exec(compile(block.group(3), "docs/analysis.md", "exec"), namespace)
+        if after is not None and after.group(1) == "text" and 'title="Output"' in after.group(2):
+            assert out.getvalue().strip() == after.group(3).strip()
+            checked += 1
+    assert checked >= 2
