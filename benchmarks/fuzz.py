@@ -30,6 +30,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse
 import json
 import math
+import pickle
 import sys
 import time
 from collections.abc import Sequence
@@ -292,6 +293,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=ROOT / "docs", help="where reliability.md goes (default docs/)")
     p.add_argument("--jobs", type=_positive, default=1, help="worker processes of the fuzz (default 1)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument(
+        "--save", type=Path, default=None, help="also pickle every result (with the image crops) to this file"
+    )
+    p.add_argument(
+        "--report-from",
+        type=Path,
+        default=None,
+        help="write the page and figures from a --save file, without running the campaign",
+    )
     return p
 
 
@@ -306,14 +316,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     from benchmarks.fuzz_report import write_report
 
     args = build_parser().parse_args(argv)
-    p = plan(args.steps)
-    results = run_campaign(p, seed=args.seed, jobs=args.jobs, quiet=args.quiet)
+    if args.report_from is not None:
+        with args.report_from.open("rb") as f:
+            results = pickle.load(f)  # the user's own file, written by --save
+    else:
+        results = run_campaign(plan(args.steps), seed=args.seed, jobs=args.jobs, quiet=args.quiet)
+        results["jobs"] = args.jobs
+        if args.save is not None:
+            with args.save.open("wb") as f:
+                pickle.dump(results, f)
+    steps, seed, jobs = results["plan"]["steps"], results["seed"], results.get("jobs", args.jobs)
     command = "python -m benchmarks.fuzz" + "".join(
         f" {flag} {value}"
         for flag, value, default in (
-            ("--steps", args.steps, DEFAULT_STEPS),
-            ("--seed", args.seed, 0),
-            ("--jobs", args.jobs, 1),
+            ("--steps", steps, DEFAULT_STEPS),
+            ("--seed", seed, 0),
+            ("--jobs", jobs, 1),
         )
         if value != default
     )

@@ -140,3 +140,39 @@ def test_recovery_is_counted_from_the_end_of_a_loss() -> None:
     )
     rec, at_end = recovery_times(trace, None)
     assert trace.lost.any() and rec and not at_end
+
+
+def test_every_bad_input_of_the_catalogue_gets_a_typed_error_naming_it() -> None:
+    """Issue 13, defect 9 (22 of 234 cases outside the error tree in 0.1.0: `Camera(width="abc")`,
+    `simulate(max_steps=nan)`, `load_sequence(123)`, a `None` robot, a complex q, ...)."""
+    from benchmarks.fuzz_inputs import run_catalogue
+
+    result = run_catalogue()
+    bad = [c for c in result["cases"] if c["outcome"] != "typed, named"]
+    assert not bad, bad[:5]
+    assert result["issue_counts"] == {"typed, named": sum(c["issue"] for c in result["cases"])}
+    assert result["issue_counts"]["typed, named"] >= 25
+
+
+def test_one_nan_frame_is_a_lost_step_not_an_abort() -> None:
+    """Issue 13, defect 8: in 0.1.0 one all-NaN frame from a measurement source raised NonFiniteError
+    out of `simulate`; it must count as a lost step, and the loop go on."""
+    import dataclasses
+
+    from qpservo import pa10, pa10_camera, simulate
+    from qpservo.measurement import Measurement, ProjectedPoints
+
+    class NanOnce(ProjectedPoints):
+        calls = 0
+
+        def measure(self, *args: object, **kwargs: object) -> Measurement:
+            m = super().measure(*args, **kwargs)  # type: ignore[arg-type]
+            NanOnce.calls += 1
+            if NanOnce.calls == 5 and m.pixels is not None:
+                return dataclasses.replace(m, pixels=np.full_like(m.pixels, np.nan))
+            return m
+
+    camera = pa10_camera()
+    trace = simulate(pa10(), camera, "medium", 3, solver=QP("daqp"), dt=0.01, measurement=NanOnce(camera), max_steps=20)
+    assert len(trace.lost) == 20 and int(trace.lost.sum()) == 1
+    assert np.isfinite(trace.dq).all() and set(trace.status.tolist()) <= {"optimal", "lost"}
