@@ -163,14 +163,7 @@ class ImageServo:
         self.depth_estimator: DepthEstimator | None = (
             (depth_estimator if depth_estimator is not None else DepthEstimator(0.5)) if self._estimated_depth else None
         )
-        if feedforward is not None and not (
-            callable(getattr(feedforward, "update", None)) and callable(getattr(feedforward, "predict", None))
-        ):
-            raise ShapeError(
-                f"feedforward: expected a target-motion estimate with update() and predict(), got {feedforward!r}"
-            )
-        self.feedforward = feedforward
-        self._observing = feedforward is not None or self._estimated_depth
+        self.feedforward = feedforward  # checked, and observation switched on, by the property
         # The last period's pixels (N, 2), camera displacement (6,) and own image motion (N, 2).
         self._previous: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._observed: tuple[FloatArray, FloatArray] = (np.zeros((0, 2)), np.zeros((6, 0)))
@@ -240,6 +233,23 @@ class ImageServo:
     def v_prev(self) -> FloatArray:
         """``(n,)`` the joint velocity commanded in the last period [rad/s] (zeros after `reset`)."""
         return self._v_prev.copy()
+
+    @property
+    def feedforward(self) -> TargetMotionEstimate | None:
+        """The target-motion estimate whose prediction the servo cancels, or None (assignable)."""
+        return self._feedforward
+
+    @feedforward.setter
+    def feedforward(self, estimate: TargetMotionEstimate | None) -> None:
+        if estimate is not None and not (
+            callable(getattr(estimate, "update", None)) and callable(getattr(estimate, "predict", None))
+        ):
+            raise ShapeError(
+                f"feedforward: expected a target-motion estimate with update() and predict(), got {estimate!r}"
+            )
+        self._feedforward = estimate
+        self._observing = estimate is not None or self._estimated_depth
+        self._previous = None  # a new estimate starts from the next measurement
 
     def reset(self) -> None:
         """Forget the solver's warm start, the last commanded velocity and the estimators' state."""

@@ -181,6 +181,30 @@ def test_assigning_a_solver_takes_effect() -> None:
         servo.solver = object()  # type: ignore[assignment]
 
 
+def test_assigning_a_feedforward_estimate_takes_effect() -> None:
+    """Review defect: servo.feedforward = estimate after construction was silently ignored (the flag
+    that makes the servo observe its own motion was set once, in __init__)."""
+    from qpservo.estimation import FiniteDifference
+
+    robot, camera = pa10(), pa10_camera()
+    target = _start_pixels()
+    servo = ImageServo(robot, camera, QP("daqp"), target=target)
+    estimate = FiniteDifference()
+    servo.feedforward = estimate
+    q = robot.home.copy()
+    drift = np.array([3.0, -2.0])  # the target's own image motion per period [px]
+    pixels = target + 0.0
+    for _ in range(4):
+        out = servo.step(q, pixels, dt=0.05)
+        q = robot.integrate(q, out.step.dq)
+        pixels = pixels + drift + (out.Z.dot(out.step.dq)).reshape(-1, 2)
+    predicted = estimate.predict()
+    assert predicted is not None
+    np.testing.assert_allclose(predicted, np.broadcast_to(drift, predicted.shape), atol=1e-9)
+    with pytest.raises(ShapeError, match="feedforward"):
+        servo.feedforward = object()  # type: ignore[assignment]
+
+
 def test_partial_detections_servo_on_the_points_found() -> None:
     robot, camera = pa10(), pa10_camera()
     target = _start_pixels()

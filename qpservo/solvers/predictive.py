@@ -61,6 +61,7 @@ DEFAULT_DECAY = 0.6
 
 _NO_ROWS: dict[int, tuple[FloatArray, FloatArray]] = {}
 _NO_CONTEXT = contextlib.nullcontext()
+_SIDE_SIGN = np.array((1.0, -1.0))  # the sign of motion toward the upper (0) and the lower (1) limits
 
 
 def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
@@ -395,17 +396,16 @@ class Predictive(CheckedSolver):
         lb[:n] = lo0 - p
         ub[:n] = hi0 - p
 
-        G_parts: list[FloatArray] = []
-        h_parts: list[FloatArray] = []
+        later = None
         if N > 1 and (velocity is not None or position is not None):
-            self._limit_rows(ctx, st, p, V, A, lo0, hi0, velocity, position, G_parts, h_parts)
+            later = self._limit_rows(ctx, st, p, V, A, lo0, hi0, velocity, position)
 
         # Soft row sets, one slack each. The later stages' limits are soft (a plan that cannot keep
         # every limit must still give a step: the applied one is kept safe by the servo's box).
         scale = max(float(np.trace(H)) / nx, 1.0)
         soft: list[tuple[FloatArray, FloatArray, float]] = []
-        if G_parts:
-            soft.append((np.vstack(G_parts), np.concatenate(h_parts), HORIZON_LIMIT_WEIGHT * scale))
+        if later is not None:
+            soft.append((later[0], later[1], HORIZON_LIMIT_WEIGHT * scale))
         hard: list[tuple[FloatArray, FloatArray]] = []
         for c in constraints:
             G = np.zeros((c.G.shape[0], nx))
@@ -521,85 +521,96 @@ class Predictive(CheckedSolver):
         hi0: FloatArray,
         velocity: Any,
         position: Any,
-        G_parts: list[FloatArray],
-        h_parts: list[FloatArray],
-    ) -> None:
-        """The later stages' velocity, position and braking rows, only where a stage can reach them."""
-        nb = st.blocks
+    ) -> tuple[FloatArray, FloatArray] | None:
+        """The later stages' velocity, position and braking rows ``(G, h)``, only where a stage can
+        reach them (None: nowhere).
+
+        Both directions are handled at once: index 0 of the leading axis is motion toward ``+``
+        (the upper limits), index 1 toward ``−``, each as a non-negative distance.
+        """
         n = p.shape[0]
-        nx = nb * n
         span = ctx.dt - ctx.tau
-
-        def add(coef: FloatArray, sign: float, stage: np.ndarray, joint: np.ndarray, h: FloatArray) -> None:
-            G = np.zeros((stage.size, nb, n))
-            G[np.arange(stage.size), :, joint] = sign * coef
-            G_parts.append(G.reshape(stage.size, nx))
-            h_parts.append(h)
-
-        # How far each stage can go (per joint): its step within [lo_j, hi_j] (a superset with blocks).
+        # How far each stage's step can go toward each side (per joint), ignoring the velocity box:
+        # stage 0 within the servo's box, then A more per stage (a superset with blocks).
         if math.isfinite(A.sum()):
-            grow = st.stages * A
+            grow = st.stages * A  # (N, n)
         else:
             with np.errstate(invalid="ignore"):
                 grow = np.where(st.stages == 0.0, 0.0, st.stages * A)  # 0 · inf is 0 here
-        far_hi = hi0 + grow[-1]
-        far_lo = lo0 - grow[-1]
-        if velocity is not None and ((far_hi > V).any() or (far_lo < -V).any()):
+        first = np.stack((hi0, -lo0))[:, None, :]  # (2, 1, n)
+        step = first + grow  # (2, N, n)
+        coefs: list[FloatArray] = []
+        sides: list[FloatArray] = []
+        joints: list[FloatArray] = []
+        hs: list[FloatArray] = []
+        sign = _SIDE_SIGN
+
+        def add(coef: FloatArray, side: np.ndarray, joint: np.ndarray, h: FloatArray) -> None:
+            coefs.append(coef)
+            sides.append(sign[side])
+            joints.append(joint)
+            hs.append(h)
+
+        if velocity is not None:
             # Velocity: |dq_j| <= V where stage j can reach it.
-            for sign, reach in ((1.0, hi0 + grow[1:] > V), (-1.0, lo0 - grow[1:] < -V)):
-                s, k = np.nonzero(reach)
-                if s.size:
-                    s = s + 1
-                    add(st.C1[s], sign, s, k, V[k] - sign * p[k])
-        if position is None:
-            return
-        hi = np.minimum(V, hi0 + grow)
-        lo = np.maximum(-V, lo0 - grow)
+            side, s, k = np.nonzero(step[:, 1:] > V)
+            if s.size:
+                s += 1
+                add(st.C1[s], side, k, V[k] - sign[side] * p[k])
+        if position is not None:
+            self._position_rows(ctx, st, p, np.minimum(step, V), span, position, add)
+        if not coefs:
+            return None
+        coef = np.concatenate(coefs)  # (r, B): each row's coefficients on the moves of its joint
+        r = coef.shape[0]
+        G = np.zeros((r, st.blocks, n))
+        G[np.arange(r), :, np.concatenate(joints)] = coef * np.concatenate(sides)[:, None]
+        return G.reshape(r, st.blocks * n), np.concatenate(hs)
+
+    @staticmethod
+    def _position_rows(
+        ctx: Any, st: _Structure, p: FloatArray, step: FloatArray, span: float, position: Any, add: Any
+    ) -> None:
+        """Position and braking rows of the later stages; ``step`` ``(2, N, n)`` is how far each
+        stage's step can go toward each side, within the velocity box."""
         below, above = ctx.robot.position_margins(ctx.q)
-        cum_hi = hi.cumsum(axis=0)
-        cum_lo = lo.cumsum(axis=0)
-        reach_hi, reach_lo = cum_hi[-1], cum_lo[-1]
+        margin = np.stack((above, below))  # (2, n): the distance to the limit on each side
+        cum = step.cumsum(axis=1)  # (2, N, n): the farthest the path gets toward each side
+        reach = cum[:, -1]
         a_max = ctx.robot.a_max
-        braking = position.braking and math.isfinite(a_max.sum())
-        if braking:
-            # The farthest the horizon gets from each limit, and the chord slope κ of v <= sqrt(2 a d).
-            kappa_hi = np.sqrt(2.0 * a_max / np.maximum(above - np.minimum(reach_lo, 0.0), 1e-9)) * span
-            kappa_lo = np.sqrt(2.0 * a_max / np.maximum(below + np.maximum(reach_hi, 0.0), 1e-9)) * span
+        if position.braking and math.isfinite(a_max.sum()):
+            # The chord slope κ of v <= sqrt(2 a d) through the nearest the horizon gets to the limit.
+            kappa = np.sqrt(2.0 * a_max / np.maximum(margin + np.maximum(reach[::-1], 0.0), 1e-9)) * span
             # The fastest a stage goes toward a limit, against κ × the nearest it gets: nothing binds?
-            if (hi[-1] <= kappa_hi * (above - reach_hi)).all() and (-lo[-1] <= kappa_lo * (below + reach_lo)).all():
+            if (step[:, -1] <= kappa * (margin - reach)).all():
                 return
-            finite = math.isfinite(above.sum() + below.sum())
+            finite = math.isfinite(margin.sum())
             with np.errstate(invalid="ignore") if not finite else _NO_CONTEXT:
-                brake_hi = hi[1:] > kappa_hi * (above - cum_hi[1:])
-                brake_lo = -lo[1:] > kappa_lo * (below + cum_lo[1:])
+                brake = step[:, 1:] > kappa[:, None, :] * (margin[:, None, :] - cum[:, 1:])
             if not finite:
-                brake_hi &= np.isfinite(above)
-                brake_lo &= np.isfinite(below)
-        elif (reach_hi <= above).all() and (reach_lo >= -below).all():
+                brake &= np.isfinite(margin)[:, None, :]
+        elif (reach <= margin).all():
             return
+        else:
+            brake = None
+        sign = _SIDE_SIGN
         # Positions: q + D_j within the limits where stage j can reach them.
-        s, k = np.nonzero(cum_hi[1:] > above)
+        side, s, k = np.nonzero(cum[:, 1:] > margin[:, None, :])
         if s.size:
-            s = s + 1
-            add(st.C2[s], 1.0, s, k, above[k] - st.count[s] * p[k])
-        s, k = np.nonzero(cum_lo[1:] < -below)
-        if s.size:
-            s = s + 1
-            add(st.C2[s], -1.0, s, k, below[k] + st.count[s] * p[k])
-        if braking:
+            s += 1
+            add(st.C2[s], side, k, margin[side, k] - sign[side] * st.count[s] * p[k])
+        if brake is not None:
             # Braking: v_j <= κ d_j, a linear inner bound of v <= sqrt(2 a d) on the distances reached.
-            for sign, margin, kappa, binds in ((1.0, above, kappa_hi, brake_hi), (-1.0, below, kappa_lo, brake_lo)):
-                s, k = np.nonzero(binds)
-                if s.size:
-                    s = s + 1
-                    kk = kappa[k]
-                    add(
-                        st.C1[s] + kk[:, None] * st.C2[s],
-                        sign,
-                        s,
-                        k,
-                        kk * margin[k] - sign * p[k] * (1.0 + kk * st.count[s]),
-                    )
+            side, s, k = np.nonzero(brake)
+            if s.size:
+                s += 1
+                kk = kappa[side, k]
+                add(
+                    st.C1[s] + kk[:, None] * st.C2[s],
+                    side,
+                    k,
+                    kk * margin[side, k] - sign[side] * p[k] * (1.0 + kk * st.count[s]),
+                )
 
     def reset(self) -> None:
         """Forget the plan (the warm start) and the backend workspaces."""
