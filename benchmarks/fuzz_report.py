@@ -329,7 +329,10 @@ def _markdown(results: dict[str, Any], figs: dict[str, str], rel: str) -> str:
     add("```")
     add("")
     load = results.get("load_start")
+    end = results.get("load_end")
     load_text = f"load average {load[0]:.1f} at the start" if load else "load unknown"
+    if load and end:
+        load_text += f", {end[0]:.1f} at the end"
     add(
         f"(qpservo {env['qpservo']}, commit `{env['commit']}`, {results['started']}; {env['machine']['cpus']} CPUs, "
         f"{load_text}, OpenBLAS threads {results['openblas_threads']}; seed {results['seed']}; "
@@ -453,7 +456,8 @@ def _findings(L: list[str], results: dict[str, Any], S: dict[str, Any]) -> None:
         for e in s.get("examples", []):
             if e["what"] in ("overran its deadline", "hung"):
                 continue
-            items.append(f"`{name}`, problem {e['problem']} ({e['role']}): {e['what']}: {e['detail']}")
+            detail = f": {e['detail']}" if e["detail"] else ""
+            items.append(f"`{name}`, problem {e['problem']} ({e['role']}): {e['what']}{detail}")
     for t in results.get("timing_measured", []):
         if t["longest_overrun_streak"] >= 50:
             items.append(
@@ -843,10 +847,31 @@ def _grid(L: list[str], results: dict[str, Any], figs: dict[str, str], rel: str)
                     "nonfinite_steps",
                 ):
                     viol[k] += v[k]
+    # Where the limit violations come from: steps with tau measured that took longer than the time their
+    # bounds were built for, and acceleration limits that a velocity-only controller does not know.
+    from benchmarks.fuzz_loop import GRID_FAULTS
+
+    modelled = Counter()
+    for c, fs in cells.items():
+        for f, ss in fs.items():
+            if GRID_FAULTS.get(f, {}).get("jitter"):
+                continue
+            for v in ss.values():
+                if v.get("crash"):
+                    continue
+                modelled["velocity"] += v["velocity_violations"]
+                modelled["position"] += v["position_violations"]
+                if c.endswith(("-acc", "-acc-fov")):
+                    modelled["acceleration"] += v["acceleration_violations"]
     add(
         "Over the grid: "
         + ", ".join(f"{k.replace('_', ' ')} {_n(n)}" for k, n in viol.items())
-        + ". *not back*: losses after which the error did not come back within the run (or the run ended lost)."
+        + ". Of the violations, with τ modelled (every fault but τ jitter and *all at once*): velocity "
+        f"{_n(modelled['velocity'])}, position {_n(modelled['position'])}, acceleration by the controllers that "
+        f"have acceleration limits {_n(modelled['acceleration'])}; the others are steps with τ measured that "
+        "took longer than the time their bounds were built for (and the hold of an overrun step, which stops the "
+        "joints at once), or acceleration limits that a velocity-only controller does not know. "
+        "*not back*: losses after which the error did not come back within the run (or the run ended lost)."
     )
     add("")
     if "loop_faults" in figs:
