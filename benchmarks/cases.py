@@ -235,6 +235,11 @@ _RVC_PUBLISHED = {
         "RVC3: too large an estimate (10 m) makes the translation faster and more aggressive; the law still "
         "converges at λ = 0.08."
     ),
+    "estimated": (
+        "RVC3: the depth estimated each step from the points' measured motion and the camera's own "
+        "(qpservo: `DepthEstimator`, a Kalman filter on inverse depth, started at 0.5 m against a true ~6 m); "
+        "the law converges as with exact depth."
+    ),
     "rz2": (
         "RVC3: a large rotation about the optical axis: the camera retreats along its axis before it comes "
         "back and converges."
@@ -294,7 +299,8 @@ def visp_cases(*, steps: int) -> list[Case]:
 
 
 def rvc_cases(*, steps: int) -> list[Case]:
-    """Corke, RVC3 §15.2: the stated start with exact depth, fixed depth 1 m and 10 m, and the starts
+    """Corke, RVC3 §15.2: the stated start with exact depth, fixed depth 1 m and 10 m, estimated depth
+    (`qpservo.estimation.DepthEstimator`, from 0.5 m), and the starts
     Trans(0, 0, −1)·Rz(2) and Trans(0, 0, −1)·Rz(π) (exact depth).
 
     Parameters
@@ -311,6 +317,7 @@ def rvc_cases(*, steps: int) -> list[Case]:
         ("exact", "Trans(1, 1, −3)·Rz(0.6), exact depth", general, "true"),
         ("z1", "Trans(1, 1, −3)·Rz(0.6), fixed depth 1 m", general, 1.0),
         ("z10", "Trans(1, 1, −3)·Rz(0.6), fixed depth 10 m", general, 10.0),
+        ("estimated", "Trans(1, 1, −3)·Rz(0.6), estimated depth (from 0.5 m)", general, "estimated"),
         ("rz2", "Trans(0, 0, −1)·Rz(2), exact depth", trans(0.0, 0.0, -1.0) @ rot_z(2.0), "true"),
         ("rzpi", "Trans(0, 0, −1)·Rz(π), exact depth", trans(0.0, 0.0, -1.0) @ rot_z(math.pi), "true"),
     ]

@@ -189,9 +189,9 @@ def test_quarter_turn_current_backs_away_and_desired_moves_forward() -> None:
     assert desired.distance.max() == pytest.approx(0.75, abs=1e-2)
 
 
-@pytest.mark.parametrize("name", ["rvc-exact", "rvc-z1", "rvc-z10", "rvc-rz2"])
+@pytest.mark.parametrize("name", ["rvc-exact", "rvc-z1", "rvc-z10", "rvc-estimated", "rvc-rz2"])
 def test_rvc_cases_converge_to_the_goal(name: str) -> None:
-    case = bc.rvc_cases(steps=300)[["rvc-exact", "rvc-z1", "rvc-z10", "rvc-rz2"].index(name)]
+    case = next(c for c in bc.rvc_cases(steps=300) if c.name == name)
     result = bc.run_case(case, CLASSIC)
     assert result.converged is not None
     assert result.errors[result.converged] < 0.5 <= result.errors[result.converged - 1]
