@@ -197,8 +197,9 @@ class Bounds:
 
         Returns
         -------
-        ``(n,)`` array [rad] inside ``[lb, ub]``: with ``dq = 0``, the point of the box nearest zero
-        (the hardest braking the box allows).
+        dq : ndarray
+            ``(n,)`` the step clipped into ``[lb, ub]`` [rad]: with ``dq = 0``, the point of the box
+            nearest zero (the hardest braking the box allows).
         """
         x = np.asarray(dq, dtype=float)
         x = np.where(np.isfinite(x), x, 0.0)

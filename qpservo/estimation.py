@@ -50,7 +50,13 @@ class TargetMotionEstimate(Protocol):
         ...
 
     def predict(self) -> FloatArray | None:
-        """``(N, 2)`` predicted target image motion over the next period [px], or None when unknown."""
+        """The target's predicted image motion over the next period.
+
+        Returns
+        -------
+        motion : ndarray or None
+            ``(N, 2)`` predicted target image motion over the next period [px], or None when unknown.
+        """
         ...
 
     def reset(self) -> None:
@@ -73,7 +79,8 @@ def unexplained_motion(pixels: FloatArray, previous: FloatArray, explained: Floa
 
     Returns
     -------
-    ``(N, 2)`` array [px] (NaN where a point was not seen both times).
+    motion : ndarray
+        ``(N, 2)`` the unexplained image motion [px] (NaN where a point was not seen both times).
     """
     return np.asarray(pixels - previous - explained)
 
@@ -127,7 +134,18 @@ class FiniteDifference:
         self._n: int | None = None
 
     def update(self, pixels: ArrayLike | None, explained: ArrayLike | None) -> None:
-        """Take this period's pixels (N, 2) [px] and the robot's explained motion (N, 2) [px]."""
+        """Take this period's measurement.
+
+        A period without a measurement (``pixels`` None) forgets everything; a point not seen twice,
+        or a motion that changed by more than `jump`, restarts the estimate.
+
+        Parameters
+        ----------
+        pixels
+            ``(N, 2)`` measured pixels [px] (NaN rows: not found), or None when nothing was measured.
+        explained
+            ``(N, 2)`` the image motion the robot's last step caused [px], or None at the start.
+        """
         uv, ex = _measurement(pixels, explained, self._n)
         if uv is None:
             self.reset()
@@ -145,7 +163,14 @@ class FiniteDifference:
         self._w = w
 
     def predict(self) -> FloatArray | None:
-        """``(N, 2)`` the last motion [px], or None."""
+        """The next period's target image motion: the last period's.
+
+        Returns
+        -------
+        motion : ndarray or None
+            ``(N, 2)`` a copy of the last unexplained motion [px], or None before two measurements in a
+            row (and after a restart).
+        """
         return None if self._w is None else self._w.copy()
 
     def __repr__(self) -> str:
@@ -192,7 +217,18 @@ class ConstantVelocityKalman:
         self._n: int | None = None
 
     def update(self, pixels: ArrayLike | None, explained: ArrayLike | None) -> None:
-        """Take this period's pixels (N, 2) [px] and the robot's explained motion (N, 2) [px]."""
+        """Take this period's measurement.
+
+        A period without a measurement (``pixels`` None) or with a point not found restarts the filter;
+        so does an innovation larger than `jump` after the first update.
+
+        Parameters
+        ----------
+        pixels
+            ``(N, 2)`` measured pixels [px] (NaN rows: not found), or None when nothing was measured.
+        explained
+            ``(N, 2)`` the image motion the robot's last step caused [px], or None at the start.
+        """
         uv, ex = _measurement(pixels, explained, self._n)
         if uv is None:
             self.reset()
@@ -236,7 +272,14 @@ class ConstantVelocityKalman:
         self._updates = 0
 
     def predict(self) -> FloatArray | None:
-        """``(N, 2)`` the estimated velocity [px/period], or None before the second measurement."""
+        """The next period's target image motion: the filter's velocity estimate.
+
+        Returns
+        -------
+        motion : ndarray or None
+            ``(N, 2)`` the estimated target image velocity [px/period], or None before the second
+            measurement since the last start.
+        """
         if self._u is None or self._updates == 0 or self._n is None:
             return None
         return self._u.reshape(self._n, 2).copy()
@@ -329,7 +372,19 @@ class DepthEstimator:
         return np.asarray(np.clip(1.0 / np.maximum(self._x[:, 0], 1e-12), self.min_depth, self.max_depth))
 
     def depths_for(self, n: int) -> FloatArray:
-        """``(n,)`` the current estimates, starting the filter at the initial depths if needed."""
+        """The current depth estimates for ``n`` points, starting the filter if needed.
+
+        Parameters
+        ----------
+        n
+            The number of points; a filter not started yet, or started for another number of points,
+            starts again at `initial`.
+
+        Returns
+        -------
+        depths : ndarray
+            ``(n,)`` the current depth estimates [m], within ``[min_depth, max_depth]``.
+        """
         if self._x is None or self._n != n:
             self._init(n)
         d = self.depths

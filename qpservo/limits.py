@@ -134,7 +134,38 @@ class StepContext:
         """A context from values the caller guarantees, built without the dataclass machinery.
 
         The servo builds one every period: this costs a tenth of the generated ``__init__`` of a frozen
-        dataclass. The result is an ordinary, frozen `StepContext`.
+        dataclass. The result is an ordinary, frozen `StepContext`. Nothing is checked or copied: the
+        arrays must be float64 of the shapes below, and must not change afterwards.
+
+        Parameters
+        ----------
+        q
+            ``(nq,)`` configuration at the start of the period [rad].
+        v_prev
+            ``(n,)`` joint velocity commanded in the previous period [rad/s].
+        dt
+            Control period [s].
+        tau
+            Compute time [s], ``0 <= tau < dt``.
+        pixels
+            ``(N, 2)`` measured pixels [px], or None.
+        depths
+            ``(N,)`` depths [m], or None.
+        Z
+            ``(2N, n)`` image Jacobian [px/rad], or None.
+        robot
+            The robot (`qpservo.Robot`).
+        camera
+            The camera (`qpservo.Camera`), or None.
+        target
+            ``(N, 2)`` target pixels [px], or None.
+        feedforward
+            ``(N, 2)`` predicted pixel motion of the target over the period [px], or None.
+
+        Returns
+        -------
+        context : StepContext
+            The frozen context holding exactly these values.
         """
         ctx = _new(cls)
         _set(
@@ -187,9 +218,18 @@ def make_context(
         Control period and compute time [s], ``0 <= tau < dt``.
     v_prev
         ``(n,)`` previous joint velocity [rad/s]; default zeros.
-    camera, pixels, depths, Z, target, feedforward
-        The image part, optional: ``(N, 2)`` [px], ``(N,)`` [m], ``(2N, n)`` [px/rad], ``(N, 2)`` [px],
-        ``(N, 2)`` [px].
+    camera
+        The camera (`qpservo.Camera`), or None.
+    pixels
+        ``(N, 2)`` measured pixels [px], or None.
+    depths
+        ``(N,)`` depths [m], or None.
+    Z
+        ``(2N, n)`` image Jacobian [px/rad], or None.
+    target
+        ``(N, 2)`` target pixels [px], or None.
+    feedforward
+        ``(N, 2)`` predicted pixel motion of the target over the period [px], or None.
 
     Returns
     -------
@@ -300,7 +340,18 @@ class VelocityLimit(Limit):
         self.scale = s
 
     def compute(self, context: StepContext) -> Constraint:
-        """``±scale · v_max (dt − tau)``."""
+        """The velocity box ``±scale · v_max (dt − tau)``.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``robot.limits.v_max``, ``dt`` and ``tau``).
+
+        Returns
+        -------
+        constraint : Constraint
+            ``lb, ub``: ``(n,)`` box on ``dq`` [rad], symmetric about 0; no rows.
+        """
         vel = context.robot.limits.v_max * (self.scale * (context.dt - context.tau))
         return _constraint((-vel, vel, None))
 
@@ -357,6 +408,12 @@ class PositionLimit(Limit):
     the outward side is 0. With ``braking=True`` (which needs finite acceleration limits) each joint's
     velocity toward a limit is also bounded by `braking_velocity`, so that it can still stop before the
     limit at its acceleration limit: the position box alone is not safe when decelerations are bounded.
+
+    Parameters
+    ----------
+    braking
+        Also bound each joint's velocity toward a limit so that it can still stop before it
+        (`braking_velocity`); needs finite acceleration limits (``robot.a_max``).
     """
 
     name = "position"
@@ -367,7 +424,20 @@ class PositionLimit(Limit):
         self.braking = bool(braking)
 
     def check(self, robot: Any, camera: Any) -> None:
-        """With braking, the robot needs finite acceleration limits."""
+        """With braking, the robot needs finite acceleration limits.
+
+        Parameters
+        ----------
+        robot
+            The servo's robot (`qpservo.Robot`).
+        camera
+            The servo's camera (`qpservo.Camera`), or None.
+
+        Raises
+        ------
+        RangeError
+            If ``braking`` and some of ``robot.a_max`` is not finite.
+        """
         if self.braking and not np.isfinite(robot.a_max).all():
             raise RangeError(
                 "limits: PositionLimit(braking=True) needs finite acceleration limits (robot.a_max); "
@@ -375,7 +445,20 @@ class PositionLimit(Limit):
             )
 
     def compute(self, context: StepContext) -> Constraint:
-        """The position box, with braking the viability bound too."""
+        """The position box, with braking the viability bound too.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``q``, the robot's limits and, with braking, ``v_prev``, ``dt``
+            and ``tau``).
+
+        Returns
+        -------
+        constraint : Constraint
+            ``lb, ub``: ``(n,)`` box on ``dq`` [rad], ``lb <= 0 <= ub`` (0 on the outward side of a joint
+            at or past its limit); no rows.
+        """
         robot = context.robot
         if robot.simple:
             q = context.q
@@ -452,7 +535,20 @@ class AccelerationLimit(Limit):
         self.scale = s
 
     def check(self, robot: Any, camera: Any) -> None:
-        """The robot needs finite acceleration limits."""
+        """The robot needs finite acceleration limits.
+
+        Parameters
+        ----------
+        robot
+            The servo's robot (`qpservo.Robot`).
+        camera
+            The servo's camera (`qpservo.Camera`), or None.
+
+        Raises
+        ------
+        RangeError
+            If some of ``robot.a_max`` is not finite.
+        """
         if not np.isfinite(robot.a_max).all():
             raise RangeError(
                 "limits: AccelerationLimit needs finite acceleration limits (robot.a_max); "
@@ -460,7 +556,18 @@ class AccelerationLimit(Limit):
             )
 
     def compute(self, context: StepContext) -> Constraint:
-        """``(v_prev ± scale · a_max dt)(dt − tau)``."""
+        """The acceleration box ``(v_prev ± scale · a_max dt)(dt − tau)``.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``v_prev``, ``robot.a_max``, ``dt`` and ``tau``).
+
+        Returns
+        -------
+        constraint : Constraint
+            ``lb, ub``: ``(n,)`` box on ``dq`` [rad] centred on ``v_prev (dt − tau)``; no rows.
+        """
         span = context.dt - context.tau
         change = context.robot.a_max * (self.scale * context.dt * span)
         centre = context.v_prev * span
@@ -518,13 +625,40 @@ class JointDamper(Limit):
         self.gain = positive_float(gain, "gain", what="a damper gain", units="rad/s")
 
     def check(self, robot: Any, camera: Any) -> None:
-        """Per-joint distances must have one value per joint."""
+        """Per-joint distances must have one value per joint.
+
+        Parameters
+        ----------
+        robot
+            The servo's robot (`qpservo.Robot`).
+        camera
+            The servo's camera (`qpservo.Camera`), or None.
+
+        Raises
+        ------
+        ShapeError
+            If ``influence`` or ``safety`` is an array whose length is not ``robot.n``.
+        """
         for name, arr in (("influence", self.influence), ("safety", self.safety)):
             if arr.ndim == 1 and arr.shape[0] != robot.n:
                 raise ShapeError(f"{name}: expected a number or ({robot.n},) [rad], got {arr.shape}")
 
     def compute(self, context: StepContext) -> Constraint:
-        """The damped box: ``dq >= −k (ρ_low − ρ_s) span`` near q_min, ``dq <= k (ρ_up − ρ_s) span`` near q_max."""
+        """The damped box: ``dq >= −k (ρ_low − ρ_s) span`` near q_min, ``dq <= k (ρ_up − ρ_s) span`` near q_max.
+
+        ``k`` is the capped rate ``min(ξ / (ρ_i − ρ_s), 1 / span)`` [1/s], ``span = dt − tau``.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``q``, the robot's position margins, ``dt`` and ``tau``).
+
+        Returns
+        -------
+        constraint : Constraint
+            ``lb, ub``: ``(n,)`` box on ``dq`` [rad], ``∓inf`` on a side whose limit is farther than the
+            influence distance; no rows.
+        """
         robot = context.robot
         span = context.dt - context.tau
         rate = np.minimum(self.gain / (self.influence - self.safety), 1.0 / span)
@@ -584,7 +718,21 @@ class FieldOfView(Limit):
         self._shape: tuple[int, int, int] = (0, 0, 0)
 
     def check(self, robot: Any, camera: Any) -> None:
-        """The camera needs an image size, and the margin must leave room inside it."""
+        """The camera needs an image size, and the margin must leave room inside it.
+
+        Parameters
+        ----------
+        robot
+            The servo's robot (`qpservo.Robot`).
+        camera
+            The servo's camera (`qpservo.Camera`), or None.
+
+        Raises
+        ------
+        RangeError
+            If the camera has no image size, the margin is not less than half its smaller side, or
+            ``braking`` and some of ``robot.a_max`` is not finite.
+        """
         width = getattr(camera, "width", None)
         height = getattr(camera, "height", None)
         if width is None or height is None:
@@ -607,7 +755,20 @@ class FieldOfView(Limit):
         return self._box
 
     def compute(self, context: StepContext) -> Constraint:
-        """The ``4N`` rows, or nothing on a period without a measurement."""
+        """The ``4N`` rows, or nothing on a period without a measurement.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``Z``, ``pixels``, ``camera``, ``feedforward`` and, with braking,
+            ``v_prev``, ``robot.a_max``, ``dt`` and ``tau``).
+
+        Returns
+        -------
+        constraint : Constraint
+            No box; ``rows``: a `LinearInequality` ``G dq <= h`` with ``G`` ``(4N, n)`` [px/rad] and ``h``
+            ``(4N,)`` [px], soft or hard as configured; an empty `Constraint` if ``Z`` or ``pixels`` is None.
+        """
         Z, pixels = context.Z, context.pixels
         if Z is None or pixels is None:
             return Constraint()

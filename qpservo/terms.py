@@ -89,12 +89,41 @@ class Posture(Term):
         self.q_ref: FloatArray | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
-        """Read ``q_ref`` (default the robot's home) and check it is within the position limits."""
+        """Read ``q_ref`` (default the robot's home) and check it is within the position limits.
+
+        Parameters
+        ----------
+        robot
+            The servo's robot (`qpservo.Robot`): its home and position limits.
+        camera
+            The servo's camera (not used).
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            If ``q_ref`` is not a finite ``(nq,)`` configuration.
+        JointLimitError
+            If ``q_ref`` is outside the position limits, naming the joints.
+        """
         q = robot.home if self._given is None else self._given
         self.q_ref = robot.check_within_limits(q, name="q_ref").copy()
 
     def compute(self, context: StepContext) -> QuadraticTerm:
-        """``P = w I`` (diagonal), ``r = −w g (q_ref − q)``."""
+        """``P = w I`` (diagonal), ``r = −w g (q_ref − q)``.
+
+        Reads ``q_ref`` first (`check`) if the servo has not.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``q``, ``Z`` for the weight's scale, and the robot).
+
+        Returns
+        -------
+        term : QuadraticTerm
+            ``P``: ``(n,)`` the diagonal weight ``w`` [px²/rad²] (``weight`` × the mean diagonal of
+            ``ZᵀZ``, or ``weight`` alone on a period without ``Z``); ``r``: ``(n,)`` [px²/rad].
+        """
         if self.q_ref is None:
             self.check(context.robot, context.camera)
         assert self.q_ref is not None

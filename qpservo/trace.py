@@ -228,7 +228,13 @@ class Trace:
         }
 
     def to_npz(self, path: str | PathLike[str]) -> None:
-        """Save every array (and ``dt``, ``params`` as JSON) to a NumPy ``.npz`` file."""
+        """Save every array (and ``dt``, ``params`` as JSON) to a NumPy ``.npz`` file.
+
+        Parameters
+        ----------
+        path
+            The file to write (NumPy appends ``.npz`` to a name without it); overwritten if it exists.
+        """
         import json
 
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("dt", "params")}
@@ -238,7 +244,19 @@ class Trace:
 
     @classmethod
     def from_npz(cls, path: str | PathLike[str]) -> Trace:
-        """Load a trace written by `to_npz`."""
+        """Load a trace written by `to_npz`.
+
+        Parameters
+        ----------
+        path
+            The ``.npz`` file `to_npz` wrote.
+
+        Returns
+        -------
+        trace : Trace
+            A trace with the saved arrays, ``dt`` [s] and ``params`` (decoded from JSON: a value that
+            was not JSON was saved as its text).
+        """
         import json
 
         with np.load(Path(path), allow_pickle=False) as data:

@@ -384,78 +384,7 @@ def test_api_pages_have_one_title(site: Path) -> None:
 #: empty). Missing: a section; broken: a table row whose type holds prose, backticks, a shape or half
 #: a sentence (write ``name : type`` on one line, and the description, starting with the shape, indented
 #: below it: ``T : ndarray`` then ``(4, 4) world-from-camera transform [m].``).
-INCOMPLETE: dict[str, dict[str, str]] = {
-    "qpservo/bounds.py": {
-        "qpservo.bounds.Bounds.clip": "broken Returns table",
-    },
-    "qpservo/estimation.py": {
-        "qpservo.estimation.ConstantVelocityKalman.predict": "no Returns",
-        "qpservo.estimation.ConstantVelocityKalman.update": "no Parameters",
-        "qpservo.estimation.DepthEstimator.depths_for": "no Parameters; no Returns",
-        "qpservo.estimation.FiniteDifference.predict": "no Returns",
-        "qpservo.estimation.FiniteDifference.update": "no Parameters",
-        "qpservo.estimation.TargetMotionEstimate.predict": "no Returns",
-        "qpservo.estimation.unexplained_motion": "broken Returns table",
-    },
-    "qpservo/limits.py": {
-        "qpservo.limits.AccelerationLimit.check": "no Parameters",
-        "qpservo.limits.AccelerationLimit.compute": "no Parameters; no Returns",
-        "qpservo.limits.FieldOfView.check": "no Parameters",
-        "qpservo.limits.FieldOfView.compute": "no Parameters; no Returns",
-        "qpservo.limits.JointDamper.check": "no Parameters",
-        "qpservo.limits.JointDamper.compute": "no Parameters; no Returns",
-        "qpservo.limits.PositionLimit": "no Parameters",
-        "qpservo.limits.PositionLimit.check": "no Parameters",
-        "qpservo.limits.PositionLimit.compute": "no Parameters; no Returns",
-        "qpservo.limits.StepContext.trusted": "no Parameters; no Returns",
-        "qpservo.limits.VelocityLimit.compute": "no Parameters; no Returns",
-    },
-    "qpservo/solvers/active_set.py": {
-        "qpservo.solvers.active_set.solve_working_set": "broken Returns table",
-    },
-    "qpservo/solvers/backends/base.py": {
-        "qpservo.solvers.backends.base.QPBackend.solve": "no Parameters; no Returns",
-        "qpservo.solvers.backends.base.silenced_stdout": "no Returns",
-    },
-    "qpservo/solvers/base.py": {
-        "qpservo.solvers.base.CheckedSolver.solve_trusted": "no Parameters; no Returns",
-        "qpservo.solvers.base.StepSolver.solve": "no Parameters; no Returns",
-        "qpservo.solvers.base.StepSolver.solve_trusted": "no Parameters; no Returns",
-        "qpservo.solvers.base.StepStatus": "no Attributes",
-        "qpservo.solvers.base.check_deadline": "no Parameters; no Returns",
-        "qpservo.solvers.base.finish_step": "no Parameters; no Returns",
-        "qpservo.solvers.base.safe_step": "no Parameters; no Returns",
-    },
-    "qpservo/solvers/linalg.py": {
-        "qpservo.solvers.linalg.Buffers": "no docstring",
-        "qpservo.solvers.linalg.ridge": "no Parameters; no Returns",
-        "qpservo.solvers.linalg.spd_solve": "no Parameters; no Returns",
-    },
-    "qpservo/solvers/pinv.py": {
-        "qpservo.solvers.pinv.least_norm_step": "broken Returns table",
-    },
-    "qpservo/solvers/predictive.py": {
-        "qpservo.solvers.predictive.Predictive.solve_trusted": "no Parameters; no Returns",
-        "qpservo.solvers.predictive.Predictive.target_travel": "no Parameters; no Returns",
-        "qpservo.solvers.predictive.check_horizon": "no Parameters; no Returns",
-        "qpservo.solvers.predictive.check_moves": "no Parameters; no Returns",
-    },
-    "qpservo/solvers/problem.py": {
-        "qpservo.solvers.problem.LeastSquaresQP.objective": "no Parameters; no Returns",
-        "qpservo.solvers.problem.QPProblem.objective": "no Parameters; no Returns",
-    },
-    "qpservo/solvers/qp.py": {
-        "qpservo.solvers.qp.QP.solve_trusted": "no Parameters; no Returns",
-    },
-    "qpservo/terms.py": {
-        "qpservo.terms.Posture.check": "no Parameters",
-        "qpservo.terms.Posture.compute": "no Parameters; no Returns",
-    },
-    "qpservo/trace.py": {
-        "qpservo.trace.Trace.from_npz": "no Parameters; no Returns",
-        "qpservo.trace.Trace.to_npz": "no Parameters",
-    },
-}
+INCOMPLETE: dict[str, dict[str, str]] = {}
 
 
 #: How a return or parameter type reads when the docstring's prose has leaked into it: backticks,

@@ -264,8 +264,10 @@ def solve_working_set(p: LeastSquaresQP, ws: WorkingSet) -> FloatArray | None:
 
     Returns
     -------
-    ``(nx,)`` array, or None when the equality-constrained problem has no unique solution (dependent
-    rows in the working set, more rows than free variables) or LAPACK fails.
+    x : ndarray or None
+        ``(nx,)`` the minimiser ``(dq, σ)`` (joint steps [rad], then the slacks), or None when the
+        equality-constrained problem has no unique solution (dependent rows in the working set, more
+        rows than free variables) or LAPACK fails.
     """
     state, rows = ws
     lo = p.lb.tolist()

@@ -35,7 +35,29 @@ ACTIVE_TOL = 1e-9
 
 
 class StepStatus(str, Enum):
-    """How a step came about. ``str(status)`` is its value, as the trace records it."""
+    """How a step came about. ``str(status)`` is its value, as the trace records it.
+
+    Attributes
+    ----------
+    OPTIMAL
+        ``"optimal"``: solved exactly as posed.
+    SATURATED
+        ``"saturated"``: a pseudo-inverse step scaled or clipped to the box.
+    POLISHED
+        ``"polished"``: the backend's answer was off; the exact active-set polish replaced it.
+    PROJECTED
+        ``"projected"``: an unverified QP answer, projected into the box.
+    RELAXED
+        ``"relaxed"``: lower-priority limits were relaxed so that the box is not empty.
+    FALLBACK
+        ``"fallback"``: the safe step, after a failed, raising or infeasible solve.
+    DEADLINE
+        ``"deadline"``: the safe step, after a solve that missed its time budget.
+    LOST
+        ``"lost"``: no usable measurement; a braking step.
+    UNBOUNDED
+        ``"unbounded"``: a pseudo-inverse step with the bounds ignored on purpose.
+    """
 
     OPTIMAL = "optimal"
     """Solved exactly as posed (a verified QP optimum, or an unsaturated pseudo-inverse step)."""
@@ -129,7 +151,33 @@ class StepSolver(Protocol):
         terms: Sequence[QuadraticTerm] = (),
         deadline: float | None = None,
     ) -> Step:
-        """Choose ``dq`` for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] within ``bounds`` [rad]."""
+        """Choose ``dq`` for ``Z`` (2N, n) [px/rad], ``dU`` (2N,) [px] within ``bounds`` [rad].
+
+        Parameters
+        ----------
+        Z
+            ``(2N, n)`` image Jacobian [px/rad].
+        dU
+            ``(2N,)`` commanded pixel change [px].
+        bounds
+            The box on ``dq`` [rad] (`qpservo.Bounds`, ``n`` joints).
+        constraints
+            Inequality rows ``G dq <= h`` (`LinearInequality`, hard or soft).
+        terms
+            Extra objective terms ``½ dqᵀ P dq + rᵀ dq`` (`QuadraticTerm`).
+        deadline
+            Time budget of the solve [s], > 0; None for no limit.
+
+        Returns
+        -------
+        step : Step
+            The step, ``dq`` ``(n,)`` [rad] always finite.
+
+        Raises
+        ------
+        ShapeError, NonFiniteError, BoundsError
+            Naming the argument that is wrong.
+        """
         ...
 
     def solve_trusted(
@@ -141,7 +189,28 @@ class StepSolver(Protocol):
         terms: Sequence[QuadraticTerm],
         deadline: float | None,
     ) -> Step:
-        """`solve` without the argument checks."""
+        """`solve` without the argument checks.
+
+        Parameters
+        ----------
+        Z
+            ``(2N, n)`` image Jacobian [px/rad], float64, finite (not checked).
+        dU
+            ``(2N,)`` commanded pixel change [px], float64, finite (not checked).
+        bounds
+            The box on ``dq`` [rad] (`qpservo.Bounds`, ``n`` joints).
+        constraints
+            Checked inequality rows ``G dq <= h`` (as `check_constraints` returns them).
+        terms
+            Checked objective terms (as `check_terms` returns them).
+        deadline
+            Time budget of the solve [s], > 0 (as `check_deadline` returns it), or None for no limit.
+
+        Returns
+        -------
+        step : Step
+            The step, ``dq`` ``(n,)`` [rad] always finite.
+        """
         ...
 
     def reset(self) -> None:
@@ -210,7 +279,28 @@ class CheckedSolver:
         terms: Sequence[QuadraticTerm],
         deadline: float | None,
     ) -> Step:
-        """`solve` without the argument checks, for callers that built the arguments themselves."""
+        """`solve` without the argument checks, for callers that built the arguments themselves.
+
+        Parameters
+        ----------
+        Z
+            ``(2N, n)`` image Jacobian [px/rad], float64, finite (not checked).
+        dU
+            ``(2N,)`` commanded pixel change [px], float64, finite (not checked).
+        bounds
+            The box on ``dq`` [rad] (`qpservo.Bounds`, ``n`` joints).
+        constraints
+            Checked inequality rows ``G dq <= h`` (as `check_constraints` returns them).
+        terms
+            Checked objective terms (as `check_terms` returns them).
+        deadline
+            Time budget of the solve [s], > 0 (as `check_deadline` returns it), or None for no limit.
+
+        Returns
+        -------
+        step : Step
+            The step, ``dq`` ``(n,)`` [rad] always finite; for QP solvers always inside ``bounds``.
+        """
         raise NotImplementedError
 
     def reset(self) -> None:
@@ -218,7 +308,25 @@ class CheckedSolver:
 
 
 def check_deadline(deadline: float | None) -> float | None:
-    """A time budget [s]: None (no limit) or a number > 0 (``inf`` means no limit too)."""
+    """A time budget [s]: None (no limit) or a number > 0 (``inf`` means no limit too).
+
+    Parameters
+    ----------
+    deadline
+        The budget [s], or None.
+
+    Returns
+    -------
+    deadline : float or None
+        The budget as a float [s], or None for no limit (``None`` or ``inf``).
+
+    Raises
+    ------
+    NonFiniteError, ShapeError
+        If ``deadline`` is NaN or not a number.
+    RangeError
+        If ``deadline <= 0``.
+    """
     if deadline is None:
         return None
     d = as_finite_float(deadline, "deadline", units="s") if deadline != math.inf else math.inf
@@ -242,7 +350,41 @@ def finish_step(
     slack: float = 0.0,
     active_rows: int = 0,
 ) -> Step:
-    """The `Step` for ``dq``, its task error and active bounds computed, timed from ``t0`` (perf_counter)."""
+    """The `Step` for ``dq``, its task error and active bounds computed, timed from ``t0`` (perf_counter).
+
+    Parameters
+    ----------
+    Z
+        ``(2N, n)`` image Jacobian [px/rad].
+    dU
+        ``(2N,)`` pixel error [px].
+    bounds
+        The box the step was chosen in [rad] (for `Step.active_bounds`).
+    dq
+        ``(n,)`` the step [rad]; the `Step` holds this array itself, not a copy.
+    status
+        How the step came about.
+    t0
+        ``time.perf_counter()`` at the start of the solve [s].
+    saturated
+        Whether a baseline step was scaled or clipped.
+    fallback
+        Whether the step is the safe step instead of an answer.
+    iterations
+        Backend iterations (0 when the backend was not called).
+    message
+        Detail: why it fell back, what was relaxed or polished; empty otherwise.
+    slack
+        Largest slack of the soft rows [the rows' units, px for the field of view].
+    active_rows
+        Number of inequality rows that hold with equality.
+
+    Returns
+    -------
+    step : Step
+        With ``solve_time`` the time since ``t0`` [s], ``objective`` ``½‖Z dq − dU‖²`` [px²] and
+        ``active_bounds`` the joints within `ACTIVE_TOL` of a bound.
+    """
     return Step(
         dq,
         status,
@@ -339,7 +481,20 @@ def count_active(dq: FloatArray, lb: FloatArray, ub: FloatArray, *, tol: float =
 
 def safe_step(bounds: Bounds, dq: FloatArray | None = None) -> FloatArray:
     """The safe step: ``dq`` (the least-norm step, say) clipped into the box, or without one the
-    point of the box nearest zero (the hardest braking the box allows). Always finite."""
+    point of the box nearest zero (the hardest braking the box allows). Always finite.
+
+    Parameters
+    ----------
+    bounds
+        The box [rad].
+    dq
+        ``(n,)`` the step to clip [rad], or None; one with a non-finite entry counts as None.
+
+    Returns
+    -------
+    dq : ndarray
+        ``(n,)`` the safe step [rad], finite and inside ``[lb, ub]``.
+    """
     if dq is None or not np.isfinite(dq).all():
         dq = np.zeros(bounds.n)
     return bounds.clip(dq)

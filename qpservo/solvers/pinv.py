@@ -61,7 +61,8 @@ def least_norm_step(Z: FloatArray, dU: FloatArray, *, damping: float = 0.0) -> F
 
     Returns
     -------
-    ``(n,)`` step [rad], finite.
+    dq : ndarray
+        ``(n,)`` the step [rad], finite.
     """
     return _least_norm(Z, dU, damping)[0]
 
@@ -277,8 +278,12 @@ def fallback_step(
 
     Parameters
     ----------
-    Z, dU, bounds
-        The period's task and box.
+    Z
+        ``(2N, n)`` the period's image Jacobian [px/rad].
+    dU
+        ``(2N,)`` the period's pixel error [px].
+    bounds
+        The period's box on ``dq`` [rad].
     status
         ``fallback`` or ``deadline``.
     why

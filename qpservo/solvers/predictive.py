@@ -72,7 +72,23 @@ def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
 
 
 def check_horizon(horizon: object) -> int:
-    """A horizon: a whole number of periods >= 1 (an int; not a bool or a float)."""
+    """A horizon: a whole number of periods >= 1 (an int; not a bool or a float).
+
+    Parameters
+    ----------
+    horizon
+        The value to check.
+
+    Returns
+    -------
+    horizon : int
+        The horizon [periods].
+
+    Raises
+    ------
+    RangeError
+        If ``horizon`` is not an integer (a bool, a float) or is < 1.
+    """
     if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)):
         raise RangeError(f"horizon: expected a whole number of periods >= 1, got {horizon!r}")
     h = int(horizon)
@@ -82,7 +98,25 @@ def check_horizon(horizon: object) -> int:
 
 
 def check_moves(moves: object, horizon: int) -> int:
-    """Free moves: a whole number in ``[1, horizon]``, or None for ``horizon`` (every stage free)."""
+    """Free moves: a whole number in ``[1, horizon]``, or None for ``horizon`` (every stage free).
+
+    Parameters
+    ----------
+    moves
+        The value to check, or None.
+    horizon
+        The checked horizon [periods] (`check_horizon`).
+
+    Returns
+    -------
+    moves : int
+        The number of free moves, ``horizon`` for None.
+
+    Raises
+    ------
+    RangeError
+        If ``moves`` is not an integer (a bool, a float) or is outside ``[1, horizon]``.
+    """
     if moves is None:
         return horizon
     if isinstance(moves, bool) or not isinstance(moves, (int, np.integer)):
@@ -216,7 +250,31 @@ class Predictive(CheckedSolver):
         terms: Sequence[QuadraticTerm],
         deadline: float | None,
     ) -> Step:
-        """The one-step QP (there is no period to plan from: no pixels, target or last velocity)."""
+        """The one-step QP (there is no period to plan from: no pixels, target or last velocity).
+
+        Forgets the last plan (the next period's solve starts cold).
+
+        Parameters
+        ----------
+        Z
+            ``(2N, n)`` image Jacobian [px/rad], float64, finite (not checked).
+        dU
+            ``(2N,)`` commanded pixel change [px], float64, finite (not checked).
+        bounds
+            The box on ``dq`` [rad] (`qpservo.Bounds`, ``n`` joints).
+        constraints
+            Checked inequality rows ``G dq <= h`` (as `check_constraints` returns them).
+        terms
+            Checked objective terms (as `check_terms` returns them).
+        deadline
+            Time budget of the solve [s], > 0 (as `check_deadline` returns it), or None for no limit.
+
+        Returns
+        -------
+        step : Step
+            The step of the one-step QP (`one_step`): ``dq`` ``(n,)`` [rad], finite and inside
+            ``bounds``.
+        """
         self._last = None
         return self.one_step.solve_trusted(Z, dU, bounds, constraints, terms, deadline)
 
@@ -244,8 +302,10 @@ class Predictive(CheckedSolver):
             ``(2M,)`` the one-step task's error [px] (for the step's objective and the fallback).
         bounds
             The servo's box on this period's step [rad] (every limit, braking included).
-        constraints, terms
-            The servo's rows and terms on this period's step.
+        constraints
+            The servo's rows on this period's step.
+        terms
+            The servo's objective terms on this period's step.
         limits
             The servo's limits, which shape the later stages.
         gain
@@ -333,6 +393,18 @@ class Predictive(CheckedSolver):
         The period's feed-forward ``ŝ`` (``context.feedforward``, per period) decaying by ``decay``
         per stage: row ``j`` is ``(1 + decay + … + decay^j) ŝ``; zeros without one (the target
         assumed still). Override it for another motion model (a preview of the true path, say).
+
+        Parameters
+        ----------
+        context
+            The period's `qpservo.limits.StepContext` (uses ``feedforward``, ``(M, 2)`` [px] or None,
+            and ``Z``'s number of rows).
+
+        Returns
+        -------
+        travel : ndarray
+            ``(N, 2M)`` for the horizon ``N``: row ``j`` the target's image displacement after
+            ``j + 1`` periods [px], ordered ``u1, v1, u2, v2, ...``.
         """
         ff = context.feedforward
         if ff is None:
@@ -353,8 +425,18 @@ class Predictive(CheckedSolver):
 
         Parameters
         ----------
-        context, bounds, constraints, terms, limits, gain
-            As `solve_period`.
+        context
+            The period's `qpservo.limits.StepContext`, as `solve_period`'s.
+        bounds
+            The servo's box on this period's step [rad].
+        constraints
+            The servo's rows on this period's step.
+        terms
+            The servo's objective terms on this period's step.
+        limits
+            The servo's limits, which shape the later stages.
+        gain
+            λ, the servo's gain: the reference decays as ``(1 − λ)^j``.
 
         Returns
         -------

@@ -230,7 +230,18 @@ class LeastSquaresQP(NamedTuple):
         return int(self.lb.shape[0])
 
     def objective(self, x: FloatArray) -> float:
-        """``½‖A x − b‖² + ½ Σ w_i x_i² + cᵀ x`` at ``x`` (nx,)."""
+        """``½‖A x − b‖² + ½ Σ w_i x_i² + cᵀ x`` at ``x``.
+
+        Parameters
+        ----------
+        x
+            ``(nx,)`` the variables ``(dq, σ)``: joint steps [rad], then the slacks (not checked).
+
+        Returns
+        -------
+        value : float
+            The objective [px²].
+        """
         r = self.A @ x - self.b
         value = 0.5 * float(r @ r) + 0.5 * float(np.sum(self.w * x * x))
         return value + (float(self.c @ x) if self.c is not None else 0.0)
@@ -409,7 +420,19 @@ class QPProblem(NamedTuple):
         return int(self.h.shape[0])
 
     def objective(self, x: ArrayLike) -> float:
-        """``½ xᵀ H x + fᵀ x`` (scaled, as the backend sees it)."""
+        """``½ xᵀ H x + fᵀ x`` (scaled, as the backend sees it).
+
+        Parameters
+        ----------
+        x
+            ``(nx,)`` the variables: joint steps [rad], then the slacks.
+
+        Returns
+        -------
+        value : float
+            The scaled objective: the `LeastSquaresQP` objective less its constant ``½‖b‖²`` (and with
+            the backend's extra ridge), divided by ``scale``.
+        """
         xa = np.asarray(x, dtype=float)
         return 0.5 * float(xa @ self.H @ xa) + float(self.f @ xa)
 

@@ -178,8 +178,16 @@ class QP(CheckedSolver):
 
         Parameters
         ----------
-        Z, dU, bounds, constraints, terms
-            As `solve`.
+        Z
+            ``(2N, n)`` image Jacobian [px/rad].
+        dU
+            ``(2N,)`` commanded pixel change [px].
+        bounds
+            The box on ``dq`` [rad].
+        constraints
+            Inequality rows ``G dq <= h``, hard or soft.
+        terms
+            Extra objective terms.
 
         Returns
         -------
@@ -209,7 +217,34 @@ class QP(CheckedSolver):
         terms: Sequence[QuadraticTerm],
         deadline: float | None,
     ) -> Step:
-        """``solve`` without the argument checks, for callers that built the arguments themselves."""
+        """``solve`` without the argument checks, for callers that built the arguments themselves.
+
+        Parameters
+        ----------
+        Z
+            ``(2N, n)`` image Jacobian [px/rad], float64, finite (not checked).
+        dU
+            ``(2N,)`` commanded pixel change [px], float64, finite (not checked).
+        bounds
+            The box on ``dq`` [rad] (`qpservo.Bounds`, ``n`` joints).
+        constraints
+            Checked inequality rows ``G dq <= h`` (as `check_constraints` returns them).
+        terms
+            Checked objective terms (as `check_terms` returns them).
+        deadline
+            Time budget of the solve [s], > 0 (as `check_deadline` returns it), or None for no limit.
+
+        Returns
+        -------
+        step : Step
+            ``dq`` ``(n,)`` [rad], always finite and inside ``bounds``: the verified optimum, or the
+            safe step (status ``fallback`` or ``deadline``) when the solve failed.
+
+        Raises
+        ------
+        SolverError
+            With ``strict=True``, instead of falling back (it carries the problem).
+        """
         t0 = time.perf_counter()
         try:
             return self._solve(Z, dU, bounds, constraints, terms, deadline, t0)

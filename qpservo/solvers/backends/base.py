@@ -50,6 +50,20 @@ class QPBackend(Protocol):
         """Solve ``problem``; ``x0`` is a warm-start guess, ``time_limit`` a budget [s] (None: none).
 
         Re-uses the workspace while the problem's shape stays the same. Never raises.
+
+        Parameters
+        ----------
+        problem
+            The scaled QP (`QPProblem`).
+        x0
+            ``(nx,)`` warm-start guess, or None.
+        time_limit
+            Budget [s] for the solver's own iterations, or None for its default limits.
+
+        Returns
+        -------
+        result : BackendResult
+            ``x`` is a finite ``(nx,)`` array or None; ``ok`` whether the solver reported success.
         """
         ...
 
@@ -171,7 +185,17 @@ class Backend:
 
 @contextlib.contextmanager
 def silenced_stdout() -> Iterator[None]:
-    """Silence C-level writes to file descriptor 1 (some solvers print there even when not verbose)."""
+    """Silence C-level writes to file descriptor 1 (some solvers print there even when not verbose).
+
+    A context manager: inside the ``with`` block file descriptor 1 points at ``os.devnull``, and is
+    restored on leaving it. Does nothing when ``sys.stdout`` has no file descriptor (pytest's
+    capture, a notebook).
+
+    Yields
+    ------
+    None
+        Nothing: the silenced block runs with ``with silenced_stdout(): ...``.
+    """
     try:
         fd = sys.stdout.fileno()
     except (AttributeError, OSError, ValueError):
