@@ -65,11 +65,19 @@ class Posture(Term):
     direction it sees, and the posture decides the directions it does not (the null space of ``Z``:
     the arm's redundancy). Each period it asks for the fraction ``g`` of the way to ``q_ref``.
 
+    What it costs in tracking (measured over the 216 runs of the default comparison sweep, qp-daqp,
+    ``Posture()`` against no term): the largest error after step 0 changes by 0.25 px in the median
+    run, by up to 8.4 px (fast, 1 point, ΔT = 5 ms), and by 0.1 px or more in 142 runs; no limit is
+    broken and no step lost. Two effects: the ``w I`` part damps the task's weakest directions (it
+    scales with ``weight``), and the null-space motion toward ``q_ref`` takes a share of the velocity
+    budget and changes the path, and with it every later ``Z`` (it scales with ``gain``, and hardly
+    with ``weight`` once ``weight`` is above the QP's own ridge). It is not the under-0.1 px term
+    issue 9 asked for: lower ``gain`` (and ``weight``) where tracking matters more than posture.
+
     Parameters
     ----------
     weight
-        Relative weight, > 0 (1e-4 by default: the tracking error moves by under 0.1 px on the
-        default comparison sweep, see docs/constraints.md).
+        Relative weight, > 0 (default 1e-4).
     q_ref
         ``(nq,)`` reference configuration [rad]; None: the robot's home, read when the servo is built.
     gain
