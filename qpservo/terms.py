@@ -71,8 +71,8 @@ class Posture(Term):
     broken and no step lost. Two effects: the ``w I`` part damps the task's weakest directions (it
     scales with ``weight``), and the null-space motion toward ``q_ref`` takes a share of the velocity
     budget and changes the path, and with it every later ``Z`` (it scales with ``gain``, and hardly
-    with ``weight`` once ``weight`` is above the QP's own ridge). It is not the under-0.1 px term
-    issue 9 asked for: lower ``gain`` (and ``weight``) where tracking matters more than posture.
+    with ``weight`` once ``weight`` is above the QP's own ridge). Lower ``gain`` (and ``weight``)
+    where tracking matters more than posture.
 
     Parameters
     ----------
