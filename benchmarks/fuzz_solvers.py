@@ -60,6 +60,7 @@ from .fuzz_problems import (
 __all__ = [
     "DEADLINE",
     "HANG_AFTER",
+    "REFERENCE_HANG_AFTER",
     "Capture",
     "FuzzResult",
     "Observation",
@@ -79,6 +80,9 @@ DEADLINE = 0.005
 OVERRUN_SLACK = 1e-3
 #: A solve still running after this long [s] (200 periods of 5 ms) is stopped and counted as hung.
 HANG_AFTER = 1.0
+#: A reference solve (scipy BVLS, quadprog) still running after this long [s] is stopped: quadprog can
+#: cycle on degenerate rows. The problem is skipped and counted under ``references``.
+REFERENCE_HANG_AFTER = 30.0
 #: Relative objective gap above which a QP step counts as suboptimal.
 GAP_TOL = 1e-6
 #: Statuses of a QP step that claims the verified optimum.
@@ -572,7 +576,9 @@ def _fuzz_unit(
 ) -> list[Observation]:
     p, deadline = problem_of(seed, pid)
     rho = regularization_rho(p.Z, 1e-13)
+    beat[0], beat[1], beat[2] = float(pid), -1.0, time.monotonic()  # the reference is watched too
     ref = reference(p, rho)
+    beat[2] = 0.0
     chosen = [*names, rotating[pid % len(rotating)]] if rotating else list(names)
     out = []
     for k, name in enumerate(chosen):
@@ -604,7 +610,9 @@ def _sequence_unit(seed: int, pid: int, backends: list[str], warm: dict[str, Any
     name = f"qp-{b}"
     p = sequence_problem(seed, pid)
     rho = regularization_rho(p.Z, 1e-13)
+    beat[0], beat[1], beat[2] = float(pid), -1.0, time.monotonic()
     ref = reference(p, rho)
+    beat[2] = 0.0
     solver = warm.setdefault(b, QP(b))
     beat[0], beat[1], beat[2] = float(pid), 0.0, time.monotonic()
     ow, sw = observe(
@@ -826,20 +834,26 @@ def run_fuzz(
             if got or w not in active:
                 continue
             beat = w["beat"]
-            if beat[2] > 0.0 and time.monotonic() - beat[2] > HANG_AFTER:
+            waited = time.monotonic() - beat[2] if beat[2] > 0.0 else 0.0
+            if waited > (REFERENCE_HANG_AFTER if beat[1] < 0.0 else HANG_AFTER):
                 pid, k = int(beat[0]), int(beat[1])
                 w["proc"].kill()
                 w["proc"].join(timeout=5)
                 active.remove(w)
-                if mode == "fuzz":
+                if k < 0:
+                    # The reference (quadprog can cycle on degenerate rows) hung: skip the problem.
+                    refs["reference: hung"] += 1
+                    ref_failures.append(f"problem {pid}: the reference hung (> {REFERENCE_HANG_AFTER:g} s), skipped")
+                elif mode == "fuzz":
                     chosen = [*names, rotating[pid % len(rotating)]] if rotating else list(names)
                     name, role = chosen[k], "fuzz"
                 else:
                     name = f"qp-{backends[((pid - SEQUENCE_BASE) // SEQUENCE_LENGTH) % len(backends)]}"
                     role = "warm" if k == 0 else "fresh"
-                stats[name].hung(pid, role)
-                done_steps += 1
-                hangs.append({"solver": name, "problem": pid, "role": role})
+                if k >= 0:
+                    stats[name].hung(pid, role)
+                    done_steps += 1
+                    hangs.append({"solver": name, "problem": pid, "role": role})
                 i = w["pids"].index(pid)
                 rest = w["pids"][i + 1 :]
                 if rest:
