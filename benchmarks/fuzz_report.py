@@ -435,6 +435,9 @@ def results_hang(results: dict[str, Any]) -> str:
     return f"{HANG_AFTER:g}"
 
 
+_DIED = " (its worker crashed or was stopped: a C extension's crash, or a solve that never returned)"
+
+
 def _findings(L: list[str], results: dict[str, Any], S: dict[str, Any]) -> None:
     add = L.append
     add("## Findings")
@@ -444,6 +447,16 @@ def _findings(L: list[str], results: dict[str, Any], S: dict[str, Any]) -> None:
     for msg, count in sorted(S["internal"].items(), key=lambda kv: -kv[1]):
         items.append(f"**Internal error caught by the fallback** ({_n(count)}×): `{msg}`.")
     for part in ("fuzz", "sequences"):
+        for e in results[part]["campaign_errors"][:5]:
+            first = e.strip().splitlines()[0] if e.strip() else e
+            items.append(
+                f"**The campaign itself** ({part}): {first}; that problem's steps are not counted"
+                + (_DIED if "worker died" in e else "")
+                + "."
+            )
+        for f in results[part].get("reference_failures", [])[:5]:
+            if "hung" in f:
+                items.append(f"**A reference solve hung** ({part}): {f}.")
         for h in results[part]["hangs"][:5]:
             fresh = h.get("fresh", {})
             again = f"; a fresh solver: {fresh.get('summary', 'not rerun')}" if fresh else ""
