@@ -17,6 +17,15 @@ def test_step_timing_writes_its_table(tmp_path: Path, capsys: pytest.CaptureFixt
     assert "| pinv-scale |" in capsys.readouterr().out
 
 
+def test_step_timing_breakdown_rows_and_frozen_gc(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "timing.json"
+    flags = ["--repeat", "1", "--controllers", "qp-daqp-acc,mpc-daqp-acc", "--breakdown", "--rows", "2"]
+    assert step_timing.main([*flags, "--gc", "freeze", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| mpc-daqp-acc |" in printed and "freeze" in printed
+    assert out.stat().st_size > 0
+
+
 def test_step_timing_rejects_bad_flags() -> None:
     for flags in (["--dt", "-1"], ["--points", "2"], ["--repeat", "0"]):
         with pytest.raises(SystemExit) as info:
