@@ -1370,11 +1370,15 @@ def sweep_markdown(reports: Sequence[RunReport], *, wall_time_s: float, meta: di
             + " | ".join(f"{_geo(ratios[n]):.2f}" for n in names)
             + " |"
         )
+    offline_lost = sum(int(r.summary["lost_steps"]) for rep in reports for r in rep.limits.values())
+    offline_bad = sum(r.violations for rep in reports for r in rep.limits.values())
     lines += [
         "",
         "## Lost steps and violations",
         "",
-        "Each cell: lost steps / steps with a limit violated (the offline paths: 0 / 0 in every run).",
+        "Each cell: lost steps / steps with a limit violated. A controller's errors are over the steps "
+        "it saw: lost steps are left out, which flatters a controller that loses the marker. The offline "
+        f"paths: {offline_lost} lost steps and {offline_bad} violations over all runs and both metrics.",
         "",
         "| run | " + " | ".join(names) + " |",
         "|---|" + "---:|" * len(names),
