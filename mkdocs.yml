@@ -44,9 +44,9 @@ nav:
   - Constraints: constraints.md
   - Standard cases: cases.md
   - Analysis: analysis.md
+  - Tracking a moving target: tracking.md
   - Vision: vision.md
-  # Add docs/reliability.md and docs/tracking.md when they land
-  # (mkdocs --strict fails on a nav entry whose file is missing):
+  # Add docs/reliability.md when it lands (mkdocs --strict fails on a nav entry whose file is missing):
   - Benchmarks: benchmarks.md
   - Reproducing 2016: reproducing-2016.md
   - API reference:

@@ -105,7 +105,7 @@ def test_theory_checks_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> N
     assert run_page("theory.md", tmp_path, monkeypatch) >= 1
 
 
-@pytest.mark.parametrize("page", ["your-robot.md", "tuning.md"])
+@pytest.mark.parametrize("page", ["your-robot.md", "tuning.md", "tracking.md"])
 def test_how_to_pages_run(page: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert run_page(page, tmp_path, monkeypatch) >= 1
 
