@@ -416,25 +416,49 @@ class DepthEstimator:
         L1 = point_interaction(fx, fy, cx, cy, previous[ok], np.ones(int(ok.sum())))  # at unit depth
         Lv = L1[:, :3].dot(twist[:3]).reshape(-1, 2)  # θ's coefficient per axis
         Lw = L1[:, 3:].dot(twist[3:]).reshape(-1, 2)  # the rotation's motion
-        y = (pixels[ok] - previous[ok]) - Lw
-        Q = np.diag([self.depth_noise**2, self.motion_noise**2, self.motion_noise**2])
-        R = self.measurement_noise**2 * 2.0 * np.eye(2)  # a difference of two noisy pixels
-        for j, i in enumerate(np.flatnonzero(ok)):
-            x, P = self._x[i], self._P[i] + Q
-            H = np.array([[Lv[j, 0], 1.0, 0.0], [Lv[j, 1], 0.0, 1.0]])
-            S = H @ P @ H.T + R
-            r = y[j] - H @ x
-            if float(r @ np.linalg.solve(S, r)) > _GATE:
+        y = ((pixels[ok] - previous[ok]) - Lw).tolist()
+        coef = Lv.tolist()
+        # Per point, in Python floats (a 3-state filter: numpy's per-call cost would dominate).
+        # H = [[a, 1, 0], [b, 0, 1]]; P symmetric; S = H P Hᵀ + R is 2 × 2, solved in closed form.
+        qz, qw = self.depth_noise**2, self.motion_noise**2
+        r_var = 2.0 * self.measurement_noise**2  # a difference of two noisy pixels
+        lo, hi = 1.0 / self.max_depth, 1.0 / self.min_depth
+        X, PP = self._x, self._P
+        for j, i in enumerate(np.flatnonzero(ok).tolist()):
+            x0, x1, x2 = X[i].tolist()
+            (p00, p01, p02), (_, p11, p12), (_, _, p22) = PP[i].tolist()
+            p00 += qz
+            p11 += qw
+            p22 += qw
+            a, b = coef[j]
+            r1 = y[j][0] - (a * x0 + x1)
+            r2 = y[j][1] - (b * x0 + x2)
+            for attempt in (0, 1):
+                c10, c11, c12 = a * p00 + p01, a * p01 + p11, a * p02 + p12  # P h1
+                c20, c21, c22 = b * p00 + p02, b * p01 + p12, b * p02 + p22  # P h2
+                s11 = a * c10 + c11 + r_var
+                s12 = a * c20 + c21
+                s22 = b * c20 + c22 + r_var
+                det = s11 * s22 - s12 * s12
+                if attempt or (s22 * r1 * r1 - 2.0 * s12 * r1 * r2 + s11 * r2 * r2) <= _GATE * det:
+                    break
                 # A surprise this large is the target changing its motion (a corner, a stop), not its
                 # depth: let the motion take it (its variance reopened), so the depth is not dragged.
-                P[1, 1] += self.jump_variance
-                P[2, 2] += self.jump_variance
-                S = H @ P @ H.T + R
-            K = np.linalg.solve(S, H @ P).T
-            x = x + K @ (y[j] - H @ x)
-            P = (np.eye(3) - K @ H) @ P
-            x[0] = min(max(x[0], 1.0 / self.max_depth), 1.0 / self.min_depth)
-            self._x[i], self._P[i] = x, 0.5 * (P + P.T)
+                p11 += self.jump_variance
+                p22 += self.jump_variance
+            # K = P Hᵀ S⁻¹ (3 × 2), then x += K r and P −= K (H P), with H P = [c1; c2].
+            k0 = ((c10 * s22 - c20 * s12) / det, (c20 * s11 - c10 * s12) / det)
+            k1 = ((c11 * s22 - c21 * s12) / det, (c21 * s11 - c11 * s12) / det)
+            k2 = ((c12 * s22 - c22 * s12) / det, (c22 * s11 - c12 * s12) / det)
+            x0 = min(max(x0 + k0[0] * r1 + k0[1] * r2, lo), hi)
+            X[i] = (x0, x1 + k1[0] * r1 + k1[1] * r2, x2 + k2[0] * r1 + k2[1] * r2)
+            n00 = p00 - (k0[0] * c10 + k0[1] * c20)
+            n01 = p01 - (k0[0] * c11 + k0[1] * c21)
+            n02 = p02 - (k0[0] * c12 + k0[1] * c22)
+            n11 = p11 - (k1[0] * c11 + k1[1] * c21)
+            n12 = p12 - (k1[0] * c12 + k1[1] * c22)
+            n22 = p22 - (k2[0] * c12 + k2[1] * c22)
+            PP[i] = ((n00, n01, n02), (n01, n11, n12), (n02, n12, n22))
 
     def __repr__(self) -> str:
         return f"DepthEstimator(initial={self.initial.tolist()!r}, depth_noise={self.depth_noise!r})"
