@@ -212,6 +212,10 @@ def _loop(run: _Run, log: _Log) -> None:
                 log.tau[k] = tau_est
                 log.q[k] = q
                 servo.hold()
+                if recent_tails:
+                    # Forget the oldest remainder: one slow step must not hold the arm for good (no
+                    # solve runs while it is held, so nothing else would bring the estimate down).
+                    recent_tails.popleft()
                 continue
         else:
             tau_est = run.tau_model

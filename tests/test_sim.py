@@ -199,3 +199,24 @@ def test_non_rigid_poses_are_refused(robot: Robot, camera: Camera) -> None:
     poses[3, :3, :3] *= 1.1  # a scaled "rotation"
     with pytest.raises(ShapeError, match=r"rigid.*\[3\]"):
         simulate(robot, camera, poses, 1, solver=QP("daqp"), dt=0.05)
+
+
+def test_one_slow_step_with_measured_tau_does_not_hold_the_arm_for_good(robot: Robot, camera: Camera) -> None:
+    """Fuzz campaign finding (issue 13): with tau measured, one step slower than the period made
+    every later step an overrun (the estimate of a step's remainder is learnt from solves, and none
+    ran while the arm was held)."""
+    import time
+
+    class OnceSlow(PseudoInverse):
+        calls = 0
+
+        def solve_trusted(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            OnceSlow.calls += 1
+            if OnceSlow.calls == 5:
+                time.sleep(0.06)  # longer than the period
+            return super().solve_trusted(*args, **kwargs)
+
+    tr = simulate(robot, camera, "slow", 1, solver=OnceSlow(), dt=0.05, tau="measured", max_steps=80)
+    overruns = int(np.count_nonzero(tr.status == "overrun"))
+    assert 1 <= overruns <= 25
+    assert np.count_nonzero(tr.status[-20:] != "overrun") == 20  # it moves again

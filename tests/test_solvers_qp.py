@@ -691,3 +691,28 @@ def test_soft_rows_are_solved_exactly_even_when_the_backend_calls_them_infeasibl
     dq_ref, slack = quadprog_step(Z, dU, rho, lb, ub, soft=[(G, h, 10.0)])
     np.testing.assert_allclose(step.dq, dq_ref, atol=1e-7)
     assert step.slack == pytest.approx(float(slack[0]), abs=1e-6)
+
+
+@pytest.mark.parametrize("backend", ["daqp", "osqp"])
+def test_one_warm_qp_over_problems_of_every_shape_stays_in_its_box(
+    backend: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Fuzz campaign finding (issue 13): a working set kept from a problem of another size was
+    reused, so joints beyond its length were never checked (steps outside the box, reported
+    optimal) and index errors ended in the last-resort fallback. Every answer of the exact solve is
+    now checked against its box and rows before it is applied."""
+    from benchmarks.fuzz_solvers import problem_of
+
+    qp = QP(backend)
+    unexpected = 0
+    with caplog.at_level(logging.CRITICAL, logger="qpservo"):
+        for pid in range(3000 if backend == "daqp" else 800):
+            p, _ = problem_of(0, pid)
+            step = qp.solve(p.Z, p.dU, p.bounds, constraints=p.constraints, terms=p.terms)
+            assert np.all(step.dq >= p.bounds.lb - 1e-9) and np.all(step.dq <= p.bounds.ub + 1e-9), pid
+            unexpected += step.message.startswith("unexpected")
+            if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED):
+                for c in p.constraints:
+                    if not c.soft:
+                        assert float((c.G.dot(step.dq) - c.h).max()) <= 1e-6 * (1.0 + float(np.abs(c.h).max())), pid
+    assert unexpected == 0

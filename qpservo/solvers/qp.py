@@ -91,6 +91,25 @@ def _feasible_point(p: LeastSquaresQP) -> FloatArray:
     return x
 
 
+#: How far past its box an exact solve's answer may be [rad] (rounding), before it is refused.
+BOX_TOL = 1e-10
+
+
+def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
+    """What an exact solve's answer ``x`` breaks of its problem's box and rows ("" if nothing), and
+    how far it lies past its box [rad] (0 or less: inside)."""
+    if x.shape[0] != p.lb.shape[0]:
+        return f"an answer of {x.shape[0]} variables for {p.lb.shape[0]}", 0.0
+    out = max(float((p.lb - x).max()), float((x - p.ub).max()))
+    if out > BOX_TOL * (1.0 + float(np.abs(x).max())):
+        return f"the step leaves its box by {out:.3g} rad", out
+    if p.G is not None and p.h is not None and p.h.shape[0]:
+        worst = float((p.G.dot(x) - p.h).max())
+        if worst > 1e-7 * (1.0 + float(np.abs(p.h).max())):
+            return f"a row is broken by {worst:.3g}", out
+    return "", out
+
+
 class QP(CheckedSolver):
     """Bounded least-squares step solved by a QP backend with a persistent, warm-started workspace.
 
@@ -272,7 +291,7 @@ class QP(CheckedSolver):
         scale = z_scale if z_scale > 1.0 else 1.0
         rho = self.regularization * scale
         ws = self._ws
-        if constraints and not terms and self.warm_active_set and ws is not None and not ws.rows:
+        if constraints and not terms and self.warm_active_set and ws is not None and not ws.rows and len(ws.state) >= n:
             # The last period held no row: try the box alone, and check the rows on its answer
             # (rows it meets are inactive, soft ones with zero slack) before building the full problem.
             inner = try_working_set(assemble(Z, dU, bounds, (), (), rho, z_scale=z_scale), WorkingSet(ws.state[:n], ()))
@@ -280,7 +299,9 @@ class QP(CheckedSolver):
                 return self._box_done(Z, dU, bounds, inner, constraints, t0)
         p = assemble(Z, dU, bounds, constraints, terms, rho, z_scale=z_scale)
         if self.warm_active_set:
-            if ws is None or len(ws.state) != p.lb.shape[0] or len(ws.rows) > (0 if p.h is None else p.h.shape[0]):
+            rows = 0 if p.h is None else p.h.shape[0]
+            if ws is None or len(ws.state) != p.lb.shape[0] or max(ws.rows, default=-1) >= rows:
+                # A working set of another problem's shape (joints, slacks or rows) says nothing here.
                 ws = WorkingSet((0,) * p.lb.shape[0], ())
             solution = try_working_set(p, ws)
             if solution is not None:
@@ -350,6 +371,16 @@ class QP(CheckedSolver):
         message: str,
     ) -> Step:
         x, ws, task_error = solution
+        broken, out = _broken(p, x)
+        if broken:
+            # The exact solve's answer must keep the box and the rows it was given; one that does not
+            # (a bug, a working set that misled the verification) is never applied.
+            self._ws = None
+            self._last = None
+            why = f"verification failed: {broken}"
+            return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, iterations)
+        if out > 0.0:
+            x = np.minimum(np.maximum(x, p.lb), p.ub)  # rounding past a bound: the box is exact
         self._ws = ws
         self._last = x
         n = p.n
@@ -386,6 +417,11 @@ class QP(CheckedSolver):
     ) -> Step:
         """The step when the box optimum meets every row: the rows inactive, every slack zero."""
         n = Z.shape[1]
+        if inner.x.shape[0] != n or (bounds.lb - inner.x).max() > BOX_TOL or (inner.x - bounds.ub).max() > BOX_TOL:
+            self._ws = None
+            self._last = None
+            why = "verification failed: the box optimum left its box"
+            return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, 0)
         slacks = sum(1 for c in constraints if c.soft)
         state = inner.working_set.state + (-1,) * slacks
         x = inner.x if not slacks else np.concatenate((inner.x, np.zeros(slacks)))

@@ -6,6 +6,7 @@ import contextlib
 import math
 import os
 import sys
+import time
 from collections.abc import Iterator
 from typing import Any, NamedTuple, Protocol
 
@@ -135,6 +136,7 @@ class Backend:
         """
         p = problem
         shape = (p.nx, p.m)
+        start = time.perf_counter()
         try:
             lb, ub = self._bounds(p)
             warm = self._shape == shape
@@ -145,12 +147,14 @@ class Backend:
                 self._setup(p, lb, ub)
                 self._shape = shape
             raw, ok, status, iterations = self._solve(p, x0, time_limit)
-            if not ok and warm:
+            left = None if time_limit is None else time_limit - (time.perf_counter() - start)
+            if not ok and warm and (left is None or left > 0.0):
                 # A warm start can mislead a solver (daqp has reported a feasible problem infeasible
-                # from the last period's active set): try once more from a fresh workspace.
+                # from the last period's active set): try once more from a fresh workspace, within
+                # what is left of the budget.
                 self._drop()
                 self._setup(p, lb, ub)
-                raw, ok, status, more = self._solve(p, None, time_limit)
+                raw, ok, status, more = self._solve(p, None, left)
                 iterations += more
         except Exception as exc:  # any solver error ends in a result, never in the caller's loop
             self.reset()

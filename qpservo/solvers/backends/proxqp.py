@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -20,8 +21,10 @@ _PROXQP_INF = 1e20
 class ProxqpBackend(Backend):
     """ProxQP dense with ``box_constraints=True``: one workspace, ``update`` then ``solve`` each step.
 
-    ProxQP has no time limit of its own. With a time budget, its iteration limit is the budget over
-    the measured time of one iteration (from earlier solves), at least 5; without one, ``max_iter``.
+    ProxQP has no time limit of its own. With a time budget, its outer and inner iteration limits are
+    the budget over the measured time of one iteration (from earlier solves), at least 5; without
+    one, ``max_iter`` (and ProxQP's own 1,500 inner iterations). The budget is then a target, not a
+    bound: the servo checks the time after the solve and falls back (status ``deadline``).
     It is warm-started from ``x0`` (the last period's answer) when given, else cold: never from an
     unrelated previous result.
 
@@ -43,7 +46,7 @@ class ProxqpBackend(Backend):
         self._proxsuite = proxsuite
         self.max_iter = int(max_iter)
         self._qp: Any = None
-        self._per_iteration = 2e-6
+        self._per_iteration = 2e-5  # a first guess on the slow side [s]; measured from the solves
 
     def _setup(self, p: QPProblem, lb: FloatArray, ub: FloatArray) -> None:
         px = self._proxsuite.proxqp
@@ -75,6 +78,10 @@ class ProxqpBackend(Backend):
             self.max_iter if time_limit is None else max(5, min(self.max_iter, int(time_limit / self._per_iteration)))
         )
         qp.settings.max_iter = limit
+        # max_iter bounds the outer iterations only; each may run up to max_iter_in inner ones (1,500
+        # by default: one solve took 20 s against a 5 ms budget). Bound those too, so that their
+        # product stays near the budget's count.
+        qp.settings.max_iter_in = 1500 if time_limit is None else max(5, math.isqrt(limit))
         t0 = time.perf_counter()
         if x0 is not None and x0.shape == (p.nx,):
             qp.solve(x0, None, None)
