@@ -46,7 +46,7 @@ nav:
   - Analysis: analysis.md
   - Tracking a moving target: tracking.md
   - Vision: vision.md
-  # Add docs/reliability.md when it lands (mkdocs --strict fails on a nav entry whose file is missing):
+  - Reliability: reliability.md
   - Benchmarks: benchmarks.md
   - Reproducing 2016: reproducing-2016.md
   - API reference:

@@ -56,6 +56,11 @@ def run(sequence: str, dt: float, controller: str, tau: float | str, *, max_step
     return trace, float(np.median(source.detection_times))
 
 
+def _tau_text(tau: float | str) -> str:
+    """τ as the tables and titles print it: ``"measured"``, or milliseconds with the unit."""
+    return tau if isinstance(tau, str) else f"{tau * 1000:g} ms"
+
+
 def markdown_tables(rows: list[dict[str, Any]]) -> str:
     """The results as two Markdown tables of at most 7 columns (no horizontal scroll on the site).
 
@@ -106,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                     {
                         "sequence": sequence,
                         "dt_ms": dt * 1000,
-                        "tau": tau if isinstance(tau, str) else f"{tau * 1000:g} ms",
+                        "tau": _tau_text(tau),
                         "controller": controller,
                         "max_error_px": s["max_error_after_start_px"],
                         "rms_error_px": s["rms_error_px"],
@@ -139,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             plot_error(
                 pair,
                 labels=list(CONTROLLERS),
-                title=f"{sequence}, vision in the loop, ΔT = {dt * 1000:g} ms, τ = {tau}",
+                title=f"{sequence}, vision in the loop, ΔT = {dt * 1000:g} ms, τ = {_tau_text(tau)}",
                 path=out / f"error_{sequence}_{dt * 1000:g}ms_tau-{tau_name}.png",
             )
     return 0
