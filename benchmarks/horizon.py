@@ -156,7 +156,7 @@ def markdown(rows: Sequence[HorizonRow], baseline_lost: int, chosen: int, meta: 
     lines += [
         "",
         f"The smallest horizon with {SHARE:.0%} of N = {longest.horizon}'s benefit (marked 90 %): **N = {chosen}**; "
-        f"`qpservo.solvers.DEFAULT_HORIZON` = {DEFAULT_HORIZON} (marked default; docs/tracking.md says why). "
+        f"`qpservo.solvers.DEFAULT_HORIZON` = {DEFAULT_HORIZON} (marked default; the Tracking page says why). "
         "Solve times were measured on a shared machine "
         "with other jobs running: for scale only; `python -m benchmarks.step_timing` measures them properly.",
         "",
