@@ -101,7 +101,7 @@ def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
     if x.shape[0] != p.lb.shape[0]:
         return f"an answer of {x.shape[0]} variables for {p.lb.shape[0]}", 0.0
     out = max(float((p.lb - x).max()), float((x - p.ub).max()))
-    if out > BOX_TOL * (1.0 + float(np.abs(x).max())):
+    if out > BOX_TOL and out > BOX_TOL * (1.0 + float(np.abs(x).max())):
         return f"the step leaves its box by {out:.3g} rad", out
     if p.G is not None and p.h is not None and p.h.shape[0]:
         worst = float((p.G.dot(x) - p.h).max())
