@@ -699,8 +699,9 @@ def test_one_warm_qp_over_problems_of_every_shape_stays_in_its_box(
 ) -> None:
     """Fuzz campaign finding (issue 13): a working set kept from a problem of another size was
     reused, so joints beyond its length were never checked (steps outside the box, reported
-    optimal) and index errors ended in the last-resort fallback. Every answer of the exact solve is
-    now checked against its box and rows before it is applied."""
+    optimal) and index errors ended in the last-resort fallback; and a projected backend answer
+    could break a hard row. Every answer is now checked against its box and rows before it is
+    applied."""
     from benchmarks.fuzz_solvers import problem_of
 
     qp = QP(backend)
@@ -711,7 +712,7 @@ def test_one_warm_qp_over_problems_of_every_shape_stays_in_its_box(
             step = qp.solve(p.Z, p.dU, p.bounds, constraints=p.constraints, terms=p.terms)
             assert np.all(step.dq >= p.bounds.lb - 1e-9) and np.all(step.dq <= p.bounds.ub + 1e-9), pid
             unexpected += step.message.startswith("unexpected")
-            if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED):
+            if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED, StepStatus.PROJECTED):
                 for c in p.constraints:
                     if not c.soft:
                         assert float((c.G.dot(step.dq) - c.h).max()) <= 1e-6 * (1.0 + float(np.abs(c.h).max())), pid

@@ -451,8 +451,15 @@ class QP(CheckedSolver):
         t0: float,
         iterations: int,
     ) -> Step:
-        """The backend's unverified answer, projected into the box (status ``projected``)."""
+        """The backend's unverified answer, projected into the box (status ``projected``), or the safe
+        step if the projected answer breaks a row."""
         x = np.minimum(np.maximum(x, p.lb), p.ub)
+        if p.G is not None and p.h is not None and p.h.shape[0]:
+            worst = float((p.G @ x - p.h).max())
+            if worst > 1e-7 * (1.0 + float(np.abs(p.h).max())):
+                name = getattr(self.backend, "name", "backend")
+                why = f"{name}: its unverified answer, projected into [lb, ub], breaks a row by {worst:.3g}"
+                return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, iterations)
         self._ws = None
         self._last = x
         n = p.n
