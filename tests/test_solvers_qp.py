@@ -702,6 +702,7 @@ def test_one_warm_qp_over_problems_of_every_shape_stays_in_its_box(
     optimal) and index errors ended in the last-resort fallback; and a projected backend answer
     could break a hard row. Every answer is now checked against its box and rows before it is
     applied."""
+    from benchmarks.fuzz_problems import hard_row_violation
     from benchmarks.fuzz_solvers import problem_of
 
     qp = QP(backend)
@@ -713,7 +714,5 @@ def test_one_warm_qp_over_problems_of_every_shape_stays_in_its_box(
             assert np.all(step.dq >= p.bounds.lb - 1e-9) and np.all(step.dq <= p.bounds.ub + 1e-9), pid
             unexpected += step.message.startswith("unexpected")
             if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED, StepStatus.PROJECTED):
-                for c in p.constraints:
-                    if not c.soft:
-                        assert float((c.G.dot(step.dq) - c.h).max()) <= 1e-6 * (1.0 + float(np.abs(c.h).max())), pid
+                assert hard_row_violation(p, step.dq) <= 1e-7, pid  # relative to each row's scale
     assert unexpected == 0

@@ -103,11 +103,25 @@ def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
     out = max(float((p.lb - x).max()), float((x - p.ub).max()))
     if out > BOX_TOL and out > BOX_TOL * (1.0 + float(np.abs(x).max())):
         return f"the step leaves its box by {out:.3g} rad", out
-    if p.G is not None and p.h is not None and p.h.shape[0]:
-        worst = float((p.G.dot(x) - p.h).max())
-        if worst > 1e-7 * (1.0 + float(np.abs(p.h).max())):
-            return f"a row is broken by {worst:.3g}", out
+    worst = _row_excess(p, x)
+    if worst > ROW_TOL:
+        return f"a row is broken by {worst:.3g} of its scale", out
     return "", out
+
+
+#: How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``.
+ROW_TOL = 1e-7
+
+
+def _row_excess(p: LeastSquaresQP, x: FloatArray) -> float:
+    """The largest violation of a row of ``p`` by ``x``, relative to the row's scale (0: none)."""
+    if p.G is None or p.h is None or not p.h.shape[0]:
+        return 0.0
+    gap = p.G.dot(x) - p.h
+    if float(gap.max()) <= 0.0:
+        return 0.0
+    scale = np.abs(p.G).dot(np.abs(x)) + np.abs(p.h) + 1e-300
+    return float((gap / scale).max())
 
 
 class QP(CheckedSolver):
@@ -454,12 +468,11 @@ class QP(CheckedSolver):
         """The backend's unverified answer, projected into the box (status ``projected``), or the safe
         step if the projected answer breaks a row."""
         x = np.minimum(np.maximum(x, p.lb), p.ub)
-        if p.G is not None and p.h is not None and p.h.shape[0]:
-            worst = float((p.G @ x - p.h).max())
-            if worst > 1e-7 * (1.0 + float(np.abs(p.h).max())):
-                name = getattr(self.backend, "name", "backend")
-                why = f"{name}: its unverified answer, projected into [lb, ub], breaks a row by {worst:.3g}"
-                return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, iterations)
+        worst = _row_excess(p, x)
+        if worst > ROW_TOL:
+            name = getattr(self.backend, "name", "backend")
+            why = f"{name}: its unverified answer, projected into [lb, ub], breaks a row by {worst:.3g} of its scale"
+            return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, iterations)
         self._ws = None
         self._last = x
         n = p.n
