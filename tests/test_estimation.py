@@ -128,6 +128,27 @@ def test_estimates_never_predict_a_non_finite_motion(stream) -> None:  # type: i
 
 
 # -- depth ---------------------------------------------------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.lists(st.floats(-2e3, 3e3), min_size=4, max_size=4),  # previous and current pixel [px]
+            st.lists(st.floats(-0.2, 0.2), min_size=6, max_size=6),  # the camera's displacement
+        ),
+        min_size=1,
+        max_size=25,
+    )
+)
+def test_depth_estimates_stay_finite_and_within_their_range(stream) -> None:  # type: ignore[no-untyped-def]
+    """The per-point filter in floats (and its innovation gate) keeps every depth finite and inside
+    [min_depth, max_depth], whatever motions it is fed."""
+    est = DepthEstimator(0.5, min_depth=0.05, max_depth=20.0)
+    for (u0, v0, u1, v1), twist in stream:
+        est.update(np.array([[u0, v0]]), np.array([[u1, v1]]), np.array(twist), CAMERA)
+        d = est.depths_for(1)
+        assert d.shape == (1,) and np.isfinite(d).all() and 0.05 <= d[0] <= 20.0
+
+
 def project(points_c: np.ndarray) -> np.ndarray:
     return CAMERA.project(points_c)[0]
 
