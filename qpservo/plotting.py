@@ -366,7 +366,8 @@ def plot_joint_motion(
     Returns
     -------
     Figure
-        Three panels: q [rad], v [rad/s], a [rad/s²], the limits dashed; steps without a
+        Three panels: q [rad], v [rad/s], a [rad/s²], the limits dashed (±v_max always; the
+        position and acceleration limits where they lie near the data); steps without a
         measurement shaded.
     """
     traces = [trace_or_traces] if not isinstance(trace_or_traces, Sequence) else list(trace_or_traces)
@@ -380,13 +381,15 @@ def plot_joint_motion(
         raise ShapeError(f"labels: expected {len(traces)} labels, one per trace, got {len(names)}")
     fig, axes = _new_figure(3, size=(8.0, 7.0))
     first = traces[0]
+    # (lower, upper, y label, drawn even when far from the data)
     limits = (
-        (first.q_min[joint], first.q_max[joint], f"q{joint + 1} [rad]"),
-        (-first.v_max[joint], first.v_max[joint], f"v{joint + 1} [rad/s]"),
+        (first.q_min[joint], first.q_max[joint], f"q{joint + 1} [rad]", False),
+        (-first.v_max[joint], first.v_max[joint], f"v{joint + 1} [rad/s]", True),
         (
             -(first.a_max[joint] if first.a_max is not None else np.inf),
             first.a_max[joint] if first.a_max is not None else np.inf,
             f"a{joint + 1} [rad/s²]",
+            False,
         ),
     )
     spans = [[np.inf, -np.inf] for _ in axes]
@@ -395,10 +398,11 @@ def plot_joint_motion(
         for ax, y, span in zip(axes, series, spans, strict=True):
             ax.plot(trace.t, y, color=f"C{i}", linewidth=1.0, label=name)
             span[0], span[1] = min(span[0], float(np.nanmin(y))), max(span[1], float(np.nanmax(y)))
-    for ax, (lo, hi, label), (dmin, dmax) in zip(axes, limits, spans, strict=True):
-        # Show the data, and each limit that lies near it (a far limit would squash the data).
+    for ax, (lo, hi, label, always), (dmin, dmax) in zip(axes, limits, spans, strict=True):
+        # Show the data, and each limit that lies near it (a far limit would squash the data); the
+        # velocity box is the scale the v panel is read against, so ±v_max is always shown.
         reach = 0.5 * max(dmax - dmin, 1e-9)
-        shown = [v for v in (lo, hi) if np.isfinite(v) and dmin - reach <= v <= dmax + reach]
+        shown = [v for v in (lo, hi) if np.isfinite(v) and (always or dmin - reach <= v <= dmax + reach)]
         for value in shown:
             ax.axhline(
                 value, color="0.3", linestyle="--", linewidth=0.9, label="limit" if value == shown[-1] else "_limit"

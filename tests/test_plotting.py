@@ -103,6 +103,22 @@ def test_plot_limits_scales_to_unit_box(traces: dict[str, Trace], tmp_path: Path
         assert pos[0] == pytest.approx(q_home[0])
 
 
+def test_plot_joint_motion_draws_the_velocity_limits(traces: dict[str, Trace], tmp_path: Path) -> None:
+    tr = traces["baseline"]
+    joint = 3  # joint 4 stays well below its velocity limit here: ±v_max is far from the data
+    v_max = tr.v_max[joint]
+    assert np.abs(tr.joint_velocity[:, joint]).max() < 0.3 * v_max
+    fig = plotting.plot_joint_motion(tr, joint, path=tmp_path / "motion.png")
+    assert_png(tmp_path / "motion.png")
+    ax = fig.axes[1]
+    assert ax.get_ylabel() == "v4 [rad/s]"
+    dashed = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
+    assert sorted(float(line.get_ydata()[0]) for line in dashed) == pytest.approx([-v_max, v_max])
+    assert [str(line.get_label()) for line in dashed].count("limit") == 1
+    low, high = ax.get_ylim()
+    assert low < -v_max and high > v_max
+
+
 def test_plot_error_overlays_runs(traces: dict[str, Trace], tmp_path: Path) -> None:
     fig = plotting.plot_error(list(traces.values()), labels=["baseline", "QP"], path=tmp_path / "error.png")
     assert_png(tmp_path / "error.png")
