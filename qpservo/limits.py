@@ -422,6 +422,9 @@ class PositionLimit(Limit):
 
     def __init__(self, *, braking: bool = False) -> None:
         self.braking = bool(braking)
+        # ((dt, span), reach): per joint, a bound on the stopping distance of a joint whose previous
+        # velocity is within its velocity limit (see `compute`), for the last period's timing.
+        self._reach: tuple[tuple[float, float], FloatArray] | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
         """With braking, the robot needs finite acceleration limits.
@@ -472,14 +475,24 @@ class PositionLimit(Limit):
             return _constraint((lb, ub, None))
         dt = context.dt
         span = dt - context.tau
+        limits = robot.limits
+        vp_all = context.v_prev
+        # A joint whose previous velocity is within its velocity limit goes at most v_max + a_max dt
+        # this period; farther from both its limits than it can travel and then brake from there
+        # (the bound below), it needs no braking bound: the common case, checked in one pass.
+        reach = self._reach
+        if reach is None or reach[0] != (dt, span) or reach[1].shape != vp_all.shape:
+            cap = limits.v_max + limits.a_max * dt
+            reach = self._reach = ((dt, span), cap * span + cap * cap / (2.0 * limits.a_max))
+        if (abs(vp_all) <= limits.v_max).all() and (np.minimum(ub, -lb) >= reach[1]).all():
+            return _constraint((lb, ub, None))
         lo = lb.tolist()
         hi = ub.tolist()
         # braking_velocity inlined for both sides of every joint (a loop on floats: numpy's per-call
         # overhead would cost more for 2n values).
         sqrt, floor = math.sqrt, math.floor
-        limits = robot.limits
         for i, (a, vmax, vp) in enumerate(
-            zip(limits.a_max.tolist(), limits.v_max.tolist(), context.v_prev.tolist(), strict=True)
+            zip(limits.a_max.tolist(), limits.v_max.tolist(), vp_all.tolist(), strict=True)
         ):
             A = a * dt
             half = 0.5 * dt * A
@@ -714,8 +727,10 @@ class FieldOfView(Limit):
         self.soft = bool(soft)
         self.braking = bool(braking)
         self.weight = positive_float(weight, "weight", what="a slack weight")
-        self._box: tuple[FloatArray, FloatArray] | None = None
+        # The image box as the rows' constant part, ``[hi; −lo]`` (4N,), and 1/a_max (n,), cached.
+        self._box: FloatArray | None = None
         self._shape: tuple[int, int, int] = (0, 0, 0)
+        self._inverse_accel: FloatArray | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
         """The camera needs an image size, and the margin must leave room inside it.
@@ -745,12 +760,36 @@ class FieldOfView(Limit):
         if self.braking and not np.isfinite(robot.a_max).all():
             raise RangeError("limits: FieldOfView(braking=True) needs finite acceleration limits (robot.a_max)")
 
-    def _limits(self, camera: Any, n_points: int) -> tuple[FloatArray, FloatArray]:
+    def image_box(self, camera: Any, n_points: int) -> tuple[FloatArray, FloatArray]:
+        """Where the points' pixels may go: ``hi`` and ``lo``, ``(2N,)`` [px] as ``u1, v1, u2, ...``.
+
+        Parameters
+        ----------
+        camera
+            The camera (its ``width`` and ``height`` [px]).
+        n_points
+            Number of points N.
+
+        Returns
+        -------
+        hi, lo
+            ``(2N,)`` [px], read-only: ``width − 0.5 − margin`` (u) or ``height − 0.5 − margin`` (v),
+            and ``−0.5 + margin``.
+        """
+        self._cache(camera, n_points)
+        assert self._box is not None
+        half = 2 * n_points
+        return self._box[:half], -self._box[half:]
+
+    def _cache(self, camera: Any, n_points: int) -> FloatArray:
+        """``[hi; −lo]`` (4N,) [px], the rows' right-hand side with every point at 0 (cached)."""
         key = (int(camera.width), int(camera.height), n_points)
         if self._box is None or self._shape != key:
             hi = np.tile([camera.width - 0.5 - self.margin, camera.height - 0.5 - self.margin], n_points)
             lo = np.full(2 * n_points, -0.5 + self.margin)
-            self._box = (hi, lo)
+            box = np.concatenate((hi, -lo))
+            box.flags.writeable = False
+            self._box = box
             self._shape = key
         return self._box
 
@@ -772,18 +811,21 @@ class FieldOfView(Limit):
         Z, pixels = context.Z, context.pixels
         if Z is None or pixels is None:
             return Constraint()
-        hi, lo = self._limits(context.camera, pixels.shape[0])
+        box = self._cache(context.camera, pixels.shape[0])
         s = pixels.ravel()
         if context.feedforward is not None:
             s = s + context.feedforward.ravel()
+        G = np.concatenate((Z, -Z))
         if self.braking:
-            a = context.robot.a_max
-            stop = float(np.max((np.abs(context.v_prev) + a * context.dt) / a))
-            Zb = Z * (1.0 + stop / (2.0 * (context.dt - context.tau)))
-            G = np.concatenate((Zb, -Zb))
-        else:
-            G = np.concatenate((Z, -Z))
-        h = np.concatenate((hi - s, s - lo))
+            inverse = self._inverse_accel
+            if inverse is None or inverse.shape != context.v_prev.shape:
+                inverse = self._inverse_accel = 1.0 / context.robot.a_max
+            # T_max = max_i (|v_prev,i| + a_max,i dt) / a_max,i = dt + max_i |v_prev,i| / a_max,i.
+            dt = context.dt
+            stop = dt + float((abs(context.v_prev) * inverse).max())
+            G *= 1.0 + stop / (2.0 * (dt - context.tau))
+        h = np.concatenate((-s, s))
+        h += box
         return Constraint(rows=LinearInequality(G, h, self.soft, self.weight, self.name))
 
     def __repr__(self) -> str:

@@ -237,6 +237,26 @@ def test_field_of_view_rows_keep_the_predicted_pixels_inside_the_image() -> None
     assert fov.compute(braking).rows is None
 
 
+def test_field_of_view_braking_rows_scale_the_prediction_by_the_stopping_time() -> None:
+    """With braking, ``G = (1 + T_max / (2 (dt − tau))) [Z; −Z]``, ``T_max = max_i (|v_prev,i| +
+    a_max,i dt) / a_max,i``, and ``h = [hi − s; s − lo]`` from `FieldOfView.image_box`."""
+    fov = FieldOfView(margin=12.0, braking=True)
+    fov.check(ROBOT, CAMERA)
+    hi, lo = fov.image_box(CAMERA, 3)
+    np.testing.assert_array_equal(hi, np.tile([CAMERA.width - 12.5, CAMERA.height - 12.5], 3))
+    np.testing.assert_array_equal(lo, np.full(6, 11.5))
+    for seed in range(5):
+        ctx = pa10_context(seed)
+        assert ctx.Z is not None and ctx.pixels is not None
+        rows = fov.compute(ctx).rows
+        assert rows is not None
+        stop = float(np.max((np.abs(ctx.v_prev) + ROBOT.a_max * ctx.dt) / ROBOT.a_max))
+        factor = 1.0 + stop / (2.0 * (ctx.dt - ctx.tau))
+        np.testing.assert_allclose(rows.G, np.vstack((factor * ctx.Z, -factor * ctx.Z)), rtol=1e-14)
+        s = ctx.pixels.ravel()
+        np.testing.assert_allclose(rows.h, np.concatenate((hi - s, s - lo)), rtol=1e-14)
+
+
 def test_field_of_view_arguments() -> None:
     with pytest.raises(RangeError, match="margin"):
         FieldOfView(margin=-1.0)
@@ -370,13 +390,72 @@ def test_field_of_view_rows_give_the_exact_optimum(backend: str, soft: bool) -> 
     assert binding >= 5
 
 
+def test_a_joint_faster_than_its_velocity_limit_toward_a_limit_brakes_as_hard_as_it_may() -> None:
+    """A measured previous velocity beyond the velocity limit (here 1.5 v_max, toward q_max, from
+    farther than the joint could need at v_max): braking must still be computed for it, and the
+    acceleration box then wins, so the step slows the joint by the full a_max dt."""
+    dt, tau = 0.01, 0.002
+    span = dt - tau
+    j = 0
+    a, vmax = float(ROBOT.a_max[j]), float(ROBOT.v_max[j])
+    cap = vmax + a * dt
+    within_vmax = cap * span + cap * cap / (2.0 * a)  # the farthest a joint at v_max could need
+    q = np.array(ROBOT.home)
+    q[j] = ROBOT.q_max[j] - 1.1 * within_vmax
+    v_prev = np.zeros(N)
+    v_prev[j] = 1.5 * vmax
+    ctx = make_context(ROBOT, q, dt=dt, tau=tau, v_prev=v_prev)
+    limits = (AccelerationLimit(), PositionLimit(braking=True), VelocityLimit())
+    bounds, _, relaxed = bounds_from_limits(limits, ctx)
+    stopping = braking_velocity(1.1 * within_vmax, a, dt, span)
+    assert stopping < v_prev[j] - a * dt  # it cannot stop in time: the hardest braking is all it has
+    assert bounds.ub[j] == pytest.approx((v_prev[j] - a * dt) * span, rel=1e-12)
+    assert any("position" in r for r in relaxed)
+
+
+def test_a_braking_limit_reused_across_period_lengths_gives_a_fresh_limits_box() -> None:
+    """The braking bound's one-pass skip depends on the period: a limit that served short periods
+    must not skip a joint that, over a long period, needs its braking bound."""
+    reused = PositionLimit(braking=True)
+    for seed in range(40):
+        for dt in (0.005, 0.05, 0.2):
+            q = np.array(ROBOT.home)
+            rng = np.random.default_rng(seed)
+            j = int(rng.integers(N))
+            q[j] = ROBOT.q_max[j] - rng.uniform(0.05, 1.0)
+            v_prev = np.zeros(N)
+            v_prev[j] = ROBOT.v_max[j] * rng.uniform(0.5, 1.0)
+            ctx = make_context(ROBOT, q, dt=dt, tau=0.1 * dt, v_prev=v_prev)
+            fresh = PositionLimit(braking=True).compute(ctx)
+            again = reused.compute(ctx)
+            assert again.ub is not None and fresh.ub is not None
+            np.testing.assert_array_equal(again.ub, fresh.ub)
+
+
 def test_the_braking_box_uses_the_braking_velocity_on_both_sides() -> None:
     """Together with the velocity and acceleration boxes (where the joint can reach), the braking box is
-    the braking velocity on both sides of every joint: the bound is skipped only where it cannot bind."""
+    the braking velocity on both sides of every joint: the bound is skipped only where it cannot bind.
+    The same limit objects serve periods of different lengths and previous velocities beyond the
+    velocity limits (a user's measured ``v_prev``), which its one-pass skip must not take for safe."""
     limits = (AccelerationLimit(), PositionLimit(braking=True), VelocityLimit())
     plain_limits = (AccelerationLimit(), PositionLimit(), VelocityLimit())
-    for seed in range(30):
-        ctx = pa10_context(seed, spread=1.2)
+    rng = np.random.default_rng(7)
+    for seed in range(60):
+        dt = (0.01, 0.005, 0.05)[seed % 3]
+        ctx = pa10_context(seed, spread=1.2, dt=dt, tau=0.2 * dt)
+        if seed >= 30:
+            v_prev = rng.uniform(-3.0, 3.0, size=N) * ROBOT.v_max
+            ctx = make_context(
+                ROBOT,
+                ctx.q,
+                dt=dt,
+                tau=ctx.tau,
+                v_prev=v_prev,
+                camera=CAMERA,
+                pixels=ctx.pixels,
+                depths=ctx.depths,
+                Z=ctx.Z,
+            )
         bounds = bounds_from_limits(limits, ctx)[0]
         plain = bounds_from_limits(plain_limits, ctx)[0]
         position = PositionLimit().compute(ctx)

@@ -716,3 +716,28 @@ def test_one_warm_qp_over_problems_of_every_shape_stays_in_its_box(
             if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED, StepStatus.PROJECTED):
                 assert hard_row_violation(p, step.dq) <= 1e-7, pid  # relative to each row's scale
     assert unexpected == 0
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(-10, 10) | st.just(float("nan")),
+            st.floats(-5, 0),
+            st.floats(0, 5) | st.just(float("inf")),
+        ),
+        min_size=1,
+        max_size=9,
+    )
+)
+def test_the_box_check_of_every_answer_matches_numpy(joints: list[tuple[float, float, float]]) -> None:
+    """The float loop that checks every exact answer against its box: the largest excess past the box
+    (negative inside) as numpy computes it, and infinite for NaN, which is never inside."""
+    from qpservo.solvers.qp import _box_excess
+
+    x, lb, ub = (np.array(v) for v in zip(*joints, strict=True))
+    out, size = _box_excess(x, lb, ub)
+    if np.isnan(x).any():
+        assert out == np.inf
+        return
+    assert out == max(float((lb - x).max()), float((x - ub).max()))
+    assert size == float(np.abs(x).max())

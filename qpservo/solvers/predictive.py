@@ -500,7 +500,7 @@ class Predictive(CheckedSolver):
         if self.field_of_view and N > 1:
             if fov is None:
                 raise RangeError("field_of_view: Predictive(field_of_view=True) needs a FieldOfView limit on the servo")
-            top, bottom = fov._limits(ctx.camera, m2 // 2)
+            top, bottom = fov.image_box(ctx.camera, m2 // 2)
             # Stage j's pixels (j >= 1): s0 + travel_j + (j+1) Z p + Σ_b C2[j,b] Z u_b.
             pred = (st.C2[1:, None, :, None] * Z[None, :, None, :]).reshape((N - 1) * m2, nx)
             offset = (ctx.pixels.ravel() + travel[1:] + np.outer(st.count[1:], Zp)).ravel()

@@ -40,6 +40,7 @@ least-norm step (status ``fallback``); a solve that misses its deadline ends in 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
 
@@ -95,18 +96,48 @@ def _feasible_point(p: LeastSquaresQP) -> FloatArray:
 BOX_TOL = 1e-10
 
 
+def _box_excess(x: FloatArray, lb: FloatArray, ub: FloatArray) -> tuple[float, float]:
+    """How far ``x`` lies past the box ``[lb, ub]`` (0 or less: inside; inf for NaN), and ``max |x|``.
+
+    A loop on Python floats: for a handful of variables it beats the numpy reductions."""
+    out = -math.inf
+    size = 0.0
+    for v, lo, hi in zip(x.tolist(), lb.tolist(), ub.tolist(), strict=True):
+        if lo <= v <= hi:
+            d = max(lo - v, v - hi)
+        elif v < lo:
+            d = lo - v
+        elif v > hi:
+            d = v - hi
+        else:  # NaN
+            return math.inf, math.inf
+        if d > out:
+            out = d
+        if abs(v) > size:
+            size = abs(v)
+    return out, size
+
+
 def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
     """What an exact solve's answer ``x`` breaks of its problem's box and rows ("" if nothing), and
     how far it lies past its box [rad] (0 or less: inside)."""
     if x.shape[0] != p.lb.shape[0]:
         return f"an answer of {x.shape[0]} variables for {p.lb.shape[0]}", 0.0
-    out = max(float((p.lb - x).max()), float((x - p.ub).max()))
-    if out > BOX_TOL and out > BOX_TOL * (1.0 + float(np.abs(x).max())):
+    out, size = _box_excess(x, p.lb, p.ub)
+    if out > BOX_TOL and out > BOX_TOL * (1.0 + size):
         return f"the step leaves its box by {out:.3g} rad", out
     worst = _row_excess(p, x)
     if worst > ROW_TOL:
         return f"a row is broken by {worst:.3g} of its scale", out
     return "", out
+
+
+def _meets(constraints: Sequence[LinearInequality], x: FloatArray) -> bool:
+    """Whether ``x`` (the joints) meets every row of ``constraints`` with zero slack (False for NaN)."""
+    for c in constraints:  # noqa: SIM110 - a loop: all() over a generator costs more for one or two
+        if not (c.G.dot(x) <= c.h).all():
+            return False
+    return True
 
 
 #: How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``.
@@ -309,7 +340,7 @@ class QP(CheckedSolver):
             # The last period held no row: try the box alone, and check the rows on its answer
             # (rows it meets are inactive, soft ones with zero slack) before building the full problem.
             inner = try_working_set(assemble(Z, dU, bounds, (), (), rho, z_scale=z_scale), WorkingSet(ws.state[:n], ()))
-            if inner is not None and all(float((c.G.dot(inner.x) - c.h).max()) <= 0.0 for c in constraints):
+            if inner is not None and _meets(constraints, inner.x):
                 return self._box_done(Z, dU, bounds, inner, constraints, t0)
         p = assemble(Z, dU, bounds, constraints, terms, rho, z_scale=z_scale)
         if self.warm_active_set:
@@ -323,7 +354,10 @@ class QP(CheckedSolver):
         sreg = self._row_regularization if p.G is not None else self.solver_regularization
         problem = backend_problem(p, (sreg - self.regularization) * scale, scale)
         budget = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
-        warm = self._last if self._last is not None and self._last.shape == (p.lb.shape[0],) else None
+        warm = self._last
+        if warm is not None and warm.shape[0] != p.lb.shape[0]:
+            # The box optimum of a period whose rows held none (`_box_done`) warm-starts the slacks at 0.
+            warm = np.concatenate((warm, np.zeros(p.lb.shape[0] - n))) if warm.shape[0] == n else None
         name = getattr(self.backend, "name", type(self.backend).__name__)
         try:
             result = self.backend.solve(problem, x0=warm, time_limit=budget)
@@ -431,17 +465,19 @@ class QP(CheckedSolver):
     ) -> Step:
         """The step when the box optimum meets every row: the rows inactive, every slack zero."""
         n = Z.shape[1]
-        if inner.x.shape[0] != n or (bounds.lb - inner.x).max() > BOX_TOL or (inner.x - bounds.ub).max() > BOX_TOL:
+        x = inner.x
+        if x.shape[0] != n or _box_excess(x, bounds.lb, bounds.ub)[0] > BOX_TOL:
             self._ws = None
             self._last = None
             why = "verification failed: the box optimum left its box"
             return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, 0)
-        slacks = sum(1 for c in constraints if c.soft)
+        slacks = 0
+        for c in constraints:
+            slacks += c.soft
         state = inner.working_set.state + (-1,) * slacks
-        x = inner.x if not slacks else np.concatenate((inner.x, np.zeros(slacks)))
         self._ws = WorkingSet(state, ())
-        self._last = x
-        dq = inner.x.copy()
+        self._last = x  # the slacks, all 0, are added if the backend needs the warm start
+        dq = x.copy()
         return Step(
             dq,
             StepStatus.OPTIMAL,
