@@ -8,7 +8,8 @@
    limit; joint-limit dampers slow it smoothly before.
 2. *The field of view.* A still marker whose target pixels lie near the right border, the arm
    starting at Home: with accelerations bounded, the greedy QP overshoots and the points leave the
-   image; the braking field-of-view rows keep them in.
+   image; the braking field-of-view rows keep them in. The acceleration-aware baseline runs with the
+   field of view's rows too, which it ignores: the trace counts the steps that break them.
 3. *What the acceleration limits cost.* Max and RMS pixel error after step 0 of the 2016 controllers
    and their acceleration-limited versions on the three sequences, 1 and 3 points, at five ΔT.
 
@@ -26,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import environment, get_controller, pa10_models
+from benchmarks.common import FOV_MARGIN, environment, get_controller, pa10_models
 from qpservo import Trace, simulate
-from qpservo.limits import AccelerationLimit, JointDamper, Limit, PositionLimit, VelocityLimit
+from qpservo.limits import AccelerationLimit, FieldOfView, JointDamper, Limit, PositionLimit, VelocityLimit
 from qpservo.sequences import MARKER_START, SEQUENCE_NAMES
 from qpservo.solvers import QP
 
@@ -77,10 +78,15 @@ def fov_runs() -> tuple[dict[str, Trace], np.ndarray]:
     start = simulate(robot, camera, MARKER_START, 3, solver=QP("daqp"), dt=DT, max_steps=1).target
     target = start + np.array([FOV_SHIFT, 0.0])
     runs = {}
-    for name in ("qp-daqp-acc", "qp-daqp-acc-fov"):
+    for name in ("pinv-scale-acc", "qp-daqp-acc", "qp-daqp-acc-fov"):
         c = get_controller(name)
+        limits = c.limits
+        if name == "pinv-scale-acc":
+            # The baseline ignores rows: given the field of view's, the trace counts what it breaks.
+            limits = (*limits, FieldOfView(margin=FOV_MARGIN, braking=True))
+            name = f"{name} (+ field-of-view rows, ignored)"
         runs[name] = simulate(
-            robot, camera, MARKER_START, 3, solver=c.solver(), dt=DT, limits=c.limits, target=target, max_steps=150
+            robot, camera, MARKER_START, 3, solver=c.solver(), dt=DT, limits=limits, target=target, max_steps=150
         )
     return runs, target
 
@@ -125,14 +131,17 @@ def braking_table(runs: dict[str, Trace]) -> list[str]:
 
 def fov_table(runs: dict[str, Trace]) -> list[str]:
     lines = [
-        "| controller | lost steps | largest slack [px] | max u seen [px] | final error [px] |",
-        "|---|---:|---:|---:|---:|",
+        "| controller | lost steps | steps breaking the field-of-view rows | largest slack [px] | max u seen [px] | "
+        "final error [px] |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for name, t in runs.items():
         final = t.step_error[-1]
+        with_rows = any(text.startswith("FieldOfView(") for text in t.params.get("limits", ()))
+        rows = str(t.summary()["row_violations"]) if with_rows else "-"
         lines.append(
-            f"| {name} | {int(t.lost.sum())} | {float(t.slack.max()):.1f} | {float(np.nanmax(t.pixels[..., 0])):.1f} | "
-            f"{'lost' if np.isnan(final) else f'{final:.2f}'} |"
+            f"| {name} | {int(t.lost.sum())} | {rows} | {float(t.slack.max()):.1f} | "
+            f"{float(np.nanmax(t.pixels[..., 0])):.1f} | {'lost' if np.isnan(final) else f'{final:.2f}'} |"
         )
     return lines
 

@@ -55,6 +55,9 @@ class ServoStep(NamedTuple):
         The step bounds used.
     context
         The period's `StepContext` (what the limits and terms saw).
+    rows
+        The limits' inequality rows ``G dq <= h`` of the period (what the solver was given; the
+        baselines ignore them).
     """
 
     step: Step
@@ -62,6 +65,7 @@ class ServoStep(NamedTuple):
     dU: FloatArray
     bounds: Bounds
     context: StepContext
+    rows: tuple[LinearInequality, ...] = ()
 
 
 def _validated(robot: Robot, camera: Camera, items: Sequence[Any], kind: str) -> tuple[Any, ...]:
@@ -516,7 +520,7 @@ class ImageServo:
         self._v_prev = step.dq * (1.0 / span)
         if self._observing:
             self._remember(ctx, step.dq)
-        return ServoStep(step, Z, dU, bounds, ctx)
+        return ServoStep(step, Z, dU, bounds, ctx, tuple(rows) if rows else ())
 
     def _remember(self, ctx: StepContext, dq: FloatArray) -> None:
         """Keep, for the estimators, this period's pixels (all N, NaN where not found), the camera's

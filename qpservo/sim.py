@@ -107,6 +107,7 @@ class _Log:
     active: np.ndarray = field(init=False)
     lost: np.ndarray = field(init=False)
     slack: FloatArray = field(init=False)
+    row_excess: FloatArray = field(init=False)
     iterations: np.ndarray = field(init=False)
     depths: FloatArray = field(init=False)
 
@@ -123,6 +124,7 @@ class _Log:
         self.active = np.zeros(K, dtype=np.int64)
         self.lost = np.zeros(K, dtype=bool)
         self.slack = np.zeros(K)
+        self.row_excess = np.zeros(K)
         self.iterations = np.zeros(K, dtype=np.int64)
         self.depths = np.full((K, self.n_pts), np.nan)
 
@@ -234,6 +236,9 @@ def _loop(run: _Run, log: _Log) -> None:
         log.status[k] = "predicted" if m.predicted and uv is not None else step.status.value
         log.active[k] = step.active_bounds
         log.slack[k] = step.slack
+        if out.rows:
+            # What the step taken broke of the rows it was given (a baseline ignores them).
+            log.row_excess[k] = max(0.0, *(float((c.G.dot(step.dq) - c.h).max()) for c in out.rows if c.h.shape[0]))
         log.iterations[k] = step.iterations
         if run.measured_tau:
             log.tau[k] = time.perf_counter() - t0 + m.elapsed
@@ -273,6 +278,7 @@ def _trace(run: _Run, log: _Log, params: dict[str, Any]) -> Trace:
         params=params,
         a_max=np.array(robot.a_max),
         slack=log.slack,
+        row_excess=log.row_excess,
         iterations=log.iterations,
         depths=log.depths,
     )

@@ -16,6 +16,8 @@ __all__ = ["LIMIT_TOL", "SUMMARY_KEYS", "Trace"]
 
 LIMIT_TOL = 1e-9
 """Tolerance of the limit-violation counts [rad] and [rad/s]; relative for accelerations."""
+ROW_TOL = 1e-6
+"""Tolerance of the row-violation count, in the rows' units (px for the field of view)."""
 
 SUMMARY_KEYS = (
     "steps",
@@ -33,6 +35,7 @@ SUMMARY_KEYS = (
     "max_acceleration_ratio",
     "deadline_misses",
     "max_slack_px",
+    "row_violations",
 )
 """Keys of `Trace.summary`, in order."""
 
@@ -94,6 +97,11 @@ class Trace:
     depths
         ``(K, N)`` the depths the interaction matrix used at each step [m] (the estimates with
         ``depth="estimated"``; NaN where the step had none).
+    row_excess
+        ``(K,)`` how far the step taken broke the period's inequality rows (the limits' rows, e.g.
+        `qpservo.limits.FieldOfView`'s), ``max(G dq − h)`` in the rows' units (px for the field of
+        view); 0 where every row held or there were none. A QP's soft rows show their slack here; the
+        baselines ignore rows, and break them freely.
     """
 
     t: FloatArray
@@ -119,6 +127,7 @@ class Trace:
     slack: FloatArray | None = None
     iterations: np.ndarray | None = None
     depths: FloatArray | None = None
+    row_excess: FloatArray | None = None
 
     def __post_init__(self) -> None:
         n, K = self.dq.shape[1], self.dq.shape[0]
@@ -130,6 +139,8 @@ class Trace:
             object.__setattr__(self, "iterations", np.zeros(K, dtype=np.int64))
         if self.depths is None:
             object.__setattr__(self, "depths", np.full(self.errors.shape, np.nan))
+        if self.row_excess is None:
+            object.__setattr__(self, "row_excess", np.zeros(K))
 
     @property
     def steps(self) -> int:
@@ -160,6 +171,12 @@ class Trace:
         """``(K,)`` bool: some joint moved faster than its limit, ``|dq_i| > v_max,i (dt − tau_k) + 1e-9``."""
         span = np.maximum(self.dt - self.tau, 0.0)[:, None]
         return np.asarray((np.abs(self.dq) > self.v_max * span + LIMIT_TOL).any(axis=1))
+
+    @property
+    def row_violation(self) -> np.ndarray:
+        """``(K,)`` bool: the step broke one of the period's inequality rows by more than 1e-6 (row units)."""
+        assert self.row_excess is not None
+        return np.asarray(self.row_excess > ROW_TOL)
 
     @property
     def acceleration(self) -> FloatArray:
@@ -196,7 +213,8 @@ class Trace:
         violation counts are numbers of steps (accelerations from ``joint_velocity``, with ``v = 0``
         before the first step; ``max_acceleration_ratio`` is the largest ``|Δv| / (a_max dt)``);
         solve times in µs over the steps the solver chose; ``max_slack_px`` the largest slack of
-        soft rows.
+        soft rows; ``row_violations`` the steps that broke a row (`row_violation`: for a QP, the
+        steps its soft rows needed a slack; for a baseline, which ignores rows, every step it broke one).
 
         Returns
         -------
@@ -225,6 +243,7 @@ class Trace:
             "max_acceleration_ratio": float(ratio.max()) if ratio.size else 0.0,
             "deadline_misses": int(np.count_nonzero(self.status == "deadline")),
             "max_slack_px": float(self.slack.max()) if self.slack.size else 0.0,
+            "row_violations": int(self.row_violation.sum()),
         }
 
     def to_npz(self, path: str | PathLike[str]) -> None:
@@ -284,11 +303,12 @@ class Trace:
         for j in range(npts):
             header += [f"u{j + 1} [px]", f"v{j + 1} [px]", f"error{j + 1} [px]"]
         header += ["step_error [px]", "tau [s]", "solve_time [us]", "status", "active_bounds", "lost"]
-        header += ["velocity_violation", "position_violation", "acceleration_ratio", "slack [px]"]
+        header += ["velocity_violation", "position_violation", "acceleration_ratio", "slack [px]", "row_excess"]
         e = self.step_error
         vv, pv = self.velocity_violation, self.position_violation
         ar = self.acceleration_ratio
-        assert self.slack is not None
+        assert self.slack is not None and self.row_excess is not None
+        rx = self.row_excess
         with Path(path).open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(header)
@@ -304,4 +324,5 @@ class Trace:
                 row += [repr(float(e[k])), repr(float(self.tau[k])), repr(float(self.solve_time[k] * 1e6))]
                 row += [str(self.status[k]), int(self.active_bounds[k]), int(bool(self.lost[k]))]
                 row += [int(bool(vv[k])), int(bool(pv[k])), repr(float(ar[k])), repr(float(self.slack[k]))]
+                row += [repr(float(rx[k]))]
                 w.writerow(row)

@@ -7,11 +7,13 @@ import pytest
 
 from qpservo.camera import Camera
 from qpservo.errors import DepthError, JointLimitError, RangeError, ShapeError, TimingError
+from qpservo.limits import Constraint, Limit, PositionLimit, StepContext, VelocityLimit
 from qpservo.models import pa10, pa10_camera
 from qpservo.robot import JointLimits, Robot
 from qpservo.sequences import MARKER_START, load_sequence
 from qpservo.sim import Measurement, ProjectedPoints, simulate
 from qpservo.solvers import QP, PseudoInverse
+from qpservo.solvers.problem import LinearInequality
 from qpservo.trace import SUMMARY_KEYS
 
 DT_SWEEP = (1.0, 0.5, 0.1, 0.05, 0.02, 0.015, 0.01, 0.008, 0.006, 0.005)
@@ -220,3 +222,32 @@ def test_one_slow_step_with_measured_tau_does_not_hold_the_arm_for_good(robot: R
     overruns = int(np.count_nonzero(tr.status == "overrun"))
     assert 1 <= overruns <= 25
     assert np.count_nonzero(tr.status[-20:] != "overrun") == 20  # it moves again
+
+
+class _NoJointOnePositive(Limit):
+    """A user's row: joint 1 may not move in the positive direction, ``dq_1 <= 0``."""
+
+    name = "joint 1 not positive"
+
+    def compute(self, context: StepContext) -> Constraint:
+        G = np.zeros((1, context.v_prev.shape[0]))
+        G[0, 0] = 1.0
+        return Constraint(rows=LinearInequality(G, np.zeros(1)))
+
+
+def test_the_rows_a_step_breaks_are_counted_for_every_controller(robot: Robot, camera: Camera) -> None:
+    """The baseline ignores rows, and the trace counts what it breaks (here ``max(dq_1, 0)``, from the
+    trace's own steps); the QP keeps its hard row, and nothing is counted."""
+    limits = (VelocityLimit(), PositionLimit(), _NoJointOnePositive())
+    base = simulate(robot, camera, "medium", 3, solver=PseudoInverse(), dt=0.05, limits=limits)
+    assert base.row_excess is not None
+    np.testing.assert_allclose(base.row_excess, np.maximum(base.dq[:, 0], 0.0), rtol=1e-12, atol=1e-15)
+    broken = int(np.count_nonzero(base.dq[:, 0] > 1e-6))
+    assert broken > 10
+    assert base.summary()["row_violations"] == broken
+    qp = simulate(robot, camera, "medium", 3, solver=QP("daqp"), dt=0.05, limits=limits)
+    assert qp.row_excess is not None and float(qp.row_excess.max()) <= 1e-9
+    assert qp.summary()["row_violations"] == 0
+    assert float(qp.dq[:, 0].max()) <= 1e-9
+    # Without rows nothing is counted.
+    assert simulate(robot, camera, "medium", 3, solver=PseudoInverse(), dt=0.05).summary()["row_violations"] == 0
