@@ -108,7 +108,7 @@ def _check_points(pixels: ArrayLike | None, name: str, n: int | None) -> FloatAr
         arr: FloatArray = pixels
     else:
         arr = as_float_array(pixels, name, (n, 2), units="[px]", finite=False)
-    if np.isinf(arr).any():
+    if not math.isfinite(arr.sum()) and np.isinf(arr).any():  # the sum first: one call when all is finite
         raise ShapeError(f"{name}: expected finite pixels [px] (NaN rows for points not found), got inf")
     return arr
 

@@ -409,7 +409,7 @@ class Predictive(CheckedSolver):
         ff = context.feedforward
         if ff is None:
             return np.zeros((self.horizon, context.Z.shape[0]))
-        return np.outer(self._structure.travel, ff.ravel())
+        return self._structure.travel[:, None] * ff.ravel()  # the outer product, without np.outer's overhead
 
     def build_period(
         self,
@@ -461,10 +461,10 @@ class Predictive(CheckedSolver):
         travel = self.target_travel(ctx)
         Zp = Z.dot(p)
         if gain == 1.0:
-            Bm = e0 - travel - np.outer(st.count, Zp)  # (N, 2M)
+            Bm = e0 - travel - st.count[:, None] * Zp  # (N, 2M)
         else:
             reference = 1.0 - (1.0 - gain) ** st.count  # the share of e0 removed after j + 1 steps
-            Bm = np.outer(reference, e0) - travel - np.outer(st.count, Zp)
+            Bm = reference[:, None] * e0 - travel - st.count[:, None] * Zp
         ZtZ = Z.T.dot(Z)
         H = (st.K[:, None, :, None] * ZtZ[None, :, None, :]).reshape(nx, nx)
         f = -(Z.T.dot(Bm.T).dot(st.C2)).T.ravel()  # −Aᵀb: block b is −Zᵀ Σ_j C2[j,b] b_j
@@ -484,7 +484,7 @@ class Predictive(CheckedSolver):
 
         # Soft row sets, one slack each. The later stages' limits are soft (a plan that cannot keep
         # every limit must still give a step: the applied one is kept safe by the servo's box).
-        scale = max(float(np.trace(H)) / nx, 1.0)
+        scale = max(float(H.trace()) / nx, 1.0)
         soft: list[tuple[FloatArray, FloatArray, float]] = []
         if later is not None:
             soft.append((later[0], later[1], HORIZON_LIMIT_WEIGHT * scale))
@@ -503,7 +503,7 @@ class Predictive(CheckedSolver):
             top, bottom = fov.image_box(ctx.camera, m2 // 2)
             # Stage j's pixels (j >= 1): s0 + travel_j + (j+1) Z p + Σ_b C2[j,b] Z u_b.
             pred = (st.C2[1:, None, :, None] * Z[None, :, None, :]).reshape((N - 1) * m2, nx)
-            offset = (ctx.pixels.ravel() + travel[1:] + np.outer(st.count[1:], Zp)).ravel()
+            offset = (ctx.pixels.ravel() + travel[1:] + st.count[1:, None] * Zp).ravel()
             limits_hi = np.tile(top, N - 1)
             limits_lo = np.tile(bottom, N - 1)
             soft.append(
@@ -619,7 +619,7 @@ class Predictive(CheckedSolver):
         else:
             with np.errstate(invalid="ignore"):
                 grow = np.where(st.stages == 0.0, 0.0, st.stages * A)  # 0 · inf is 0 here
-        first = np.stack((hi0, -lo0))[:, None, :]  # (2, 1, n)
+        first = np.concatenate((hi0, -lo0)).reshape(2, 1, n)  # (2, 1, n)
         step = first + grow  # (2, N, n)
         coefs: list[FloatArray] = []
         sides: list[FloatArray] = []
@@ -656,7 +656,7 @@ class Predictive(CheckedSolver):
         """Position and braking rows of the later stages; ``step`` ``(2, N, n)`` is how far each
         stage's step can go toward each side, within the velocity box."""
         below, above = ctx.robot.position_margins(ctx.q)
-        margin = np.stack((above, below))  # (2, n): the distance to the limit on each side
+        margin = np.concatenate((above, below)).reshape(2, -1)  # (2, n): the distance to the limit on each side
         cum = step.cumsum(axis=1)  # (2, N, n): the farthest the path gets toward each side
         reach = cum[:, -1]
         a_max = ctx.robot.a_max
