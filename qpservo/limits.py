@@ -338,6 +338,8 @@ class VelocityLimit(Limit):
         if s > 1.0:
             raise RangeError(f"scale: expected a fraction of the velocity limits in (0, 1], got {s}")
         self.scale = s
+        # (span, robot.limits, box): the box of the last period's timing and robot (read-only arrays).
+        self._box: tuple[float, Any, Constraint] | None = None
 
     def compute(self, context: StepContext) -> Constraint:
         """The velocity box ``±scale · v_max (dt − tau)``.
@@ -352,8 +354,16 @@ class VelocityLimit(Limit):
         constraint : Constraint
             ``lb, ub``: ``(n,)`` box on ``dq`` [rad], symmetric about 0; no rows.
         """
-        vel = context.robot.limits.v_max * (self.scale * (context.dt - context.tau))
-        return _constraint((-vel, vel, None))
+        span = context.dt - context.tau
+        limits = context.robot.limits
+        cached = self._box
+        if cached is None or cached[0] != span or cached[1] is not limits:
+            vel = limits.v_max * (self.scale * span)
+            neg = -vel
+            vel.flags.writeable = False
+            neg.flags.writeable = False
+            cached = self._box = (span, limits, _constraint((neg, vel, None)))
+        return cached[2]
 
     def __repr__(self) -> str:
         return f"VelocityLimit(scale={self.scale!r})"
@@ -422,9 +432,10 @@ class PositionLimit(Limit):
 
     def __init__(self, *, braking: bool = False) -> None:
         self.braking = bool(braking)
-        # ((dt, span), reach): per joint, a bound on the stopping distance of a joint whose previous
-        # velocity is within its velocity limit (see `compute`), for the last period's timing.
-        self._reach: tuple[tuple[float, float], FloatArray] | None = None
+        # (dt, span, robot.limits, [(reach, v_max)] per joint): a bound on the stopping distance of a
+        # joint whose previous velocity is within its velocity limit (see `compute`), for the last
+        # period's timing and robot.
+        self._reach: tuple[float, float, Any, list[tuple[float, float]]] | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
         """With braking, the robot needs finite acceleration limits.
@@ -481,13 +492,17 @@ class PositionLimit(Limit):
         # this period; farther from both its limits than it can travel and then brake from there
         # (the bound below), it needs no braking bound: the common case, checked in one pass.
         reach = self._reach
-        if reach is None or reach[0] != (dt, span) or reach[1].shape != vp_all.shape:
+        if reach is None or reach[0] != dt or reach[1] != span or reach[2] is not limits:
             cap = limits.v_max + limits.a_max * dt
-            reach = self._reach = ((dt, span), cap * span + cap * cap / (2.0 * limits.a_max))
-        if (abs(vp_all) <= limits.v_max).all() and (np.minimum(ub, -lb) >= reach[1]).all():
-            return _constraint((lb, ub, None))
+            far = cap * span + cap * cap / (2.0 * limits.a_max)
+            reach = self._reach = (dt, span, limits, list(zip(far.tolist(), limits.v_max.tolist(), strict=True)))
         lo = lb.tolist()
         hi = ub.tolist()
+        for below, above, vp, (far_enough, vmax) in zip(lo, hi, vp_all.tolist(), reach[3], strict=True):
+            if above < far_enough or -below < far_enough or not abs(vp) <= vmax:  # NaN: not skipped
+                break
+        else:
+            return _constraint((lb, ub, None))
         # braking_velocity inlined for both sides of every joint (a loop on floats: numpy's per-call
         # overhead would cost more for 2n values).
         sqrt, floor = math.sqrt, math.floor
@@ -546,6 +561,8 @@ class AccelerationLimit(Limit):
         if s > 1.0:
             raise RangeError(f"scale: expected a fraction of the acceleration limits in (0, 1], got {s}")
         self.scale = s
+        # (dt, span, robot.limits, a_max · scale · dt · span): the last period's allowed change [rad].
+        self._change: tuple[float, float, Any, FloatArray] | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
         """The robot needs finite acceleration limits.
@@ -581,8 +598,13 @@ class AccelerationLimit(Limit):
         constraint : Constraint
             ``lb, ub``: ``(n,)`` box on ``dq`` [rad] centred on ``v_prev (dt − tau)``; no rows.
         """
-        span = context.dt - context.tau
-        change = context.robot.a_max * (self.scale * context.dt * span)
+        dt = context.dt
+        span = dt - context.tau
+        limits = context.robot.limits
+        cached = self._change
+        if cached is None or cached[0] != dt or cached[1] != span or cached[2] is not limits:
+            cached = self._change = (dt, span, limits, limits.a_max * (self.scale * dt * span))
+        change = cached[3]
         centre = context.v_prev * span
         return Constraint(centre - change, centre + change)
 

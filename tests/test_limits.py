@@ -27,6 +27,7 @@ from qpservo.limits import (
     braking_velocity,
     make_context,
 )
+from qpservo.models import panda
 from qpservo.solvers import QP, regularization_weight
 from qpservo.task import image_task
 
@@ -61,6 +62,28 @@ def test_velocity_limit_is_the_velocity_box() -> None:
     for bad in (0.0, 1.5, -1.0):
         with pytest.raises(RangeError, match="scale"):
             VelocityLimit(scale=bad)
+
+
+def test_limits_reused_across_periods_and_robots_give_what_fresh_ones_give() -> None:
+    """The velocity and acceleration limits keep their boxes for the last timing and robot: a limit
+    reused with another ΔT, τ or robot gives what a fresh one gives, and its kept arrays cannot be
+    changed by a caller."""
+    velocity, acceleration = VelocityLimit(scale=0.8), AccelerationLimit(scale=0.9)
+    for seed, (dt, tau) in enumerate(((0.01, 0.002), (0.05, 0.0), (0.01, 0.002), (0.005, 0.004), (0.01, 0.0))):
+        ctx = pa10_context(seed, dt=dt, tau=tau)
+        for limit, fresh in ((velocity, VelocityLimit(scale=0.8)), (acceleration, AccelerationLimit(scale=0.9))):
+            got, want = limit.compute(ctx), fresh.compute(ctx)
+            assert got.lb is not None and got.ub is not None and want.lb is not None and want.ub is not None
+            np.testing.assert_array_equal(got.lb, want.lb)
+            np.testing.assert_array_equal(got.ub, want.ub)
+    box = velocity.compute(pa10_context(0))
+    assert box.ub is not None
+    with pytest.raises(ValueError):
+        box.ub[0] = 1.0
+    other = panda()  # another arm of 7 joints, with its own limits
+    ctx = make_context(other, other.home, dt=0.01, v_prev=np.zeros(other.n))
+    for limit, fresh in ((velocity, VelocityLimit(scale=0.8)), (acceleration, AccelerationLimit(scale=0.9))):
+        np.testing.assert_array_equal(limit.compute(ctx).ub, fresh.compute(ctx).ub)  # type: ignore[arg-type]
 
 
 def test_position_limit_is_the_position_box_and_never_pushes_further_out() -> None:
@@ -413,7 +436,7 @@ def test_a_joint_faster_than_its_velocity_limit_toward_a_limit_brakes_as_hard_as
     assert any("position" in r for r in relaxed)
 
 
-def test_a_braking_limit_reused_across_period_lengths_gives_a_fresh_limits_box() -> None:
+def test_a_braking_limit_reused_across_period_lengths_gives_what_a_fresh_one_gives() -> None:
     """The braking bound's one-pass skip depends on the period: a limit that served short periods
     must not skip a joint that, over a long period, needs its braking bound."""
     reused = PositionLimit(braking=True)
@@ -422,14 +445,26 @@ def test_a_braking_limit_reused_across_period_lengths_gives_a_fresh_limits_box()
             q = np.array(ROBOT.home)
             rng = np.random.default_rng(seed)
             j = int(rng.integers(N))
-            q[j] = ROBOT.q_max[j] - rng.uniform(0.05, 1.0)
+            toward = 1.0 if seed % 2 else -1.0  # toward q_max, or toward q_min
+            distance = rng.uniform(0.05, 1.0)
+            q[j] = ROBOT.q_max[j] - distance if toward > 0 else ROBOT.q_min[j] + distance
             v_prev = np.zeros(N)
-            v_prev[j] = ROBOT.v_max[j] * rng.uniform(0.5, 1.0)
+            v_prev[j] = toward * ROBOT.v_max[j] * rng.uniform(0.5, 1.0)
             ctx = make_context(ROBOT, q, dt=dt, tau=0.1 * dt, v_prev=v_prev)
             fresh = PositionLimit(braking=True).compute(ctx)
             again = reused.compute(ctx)
             assert again.ub is not None and fresh.ub is not None
+            assert again.lb is not None and fresh.lb is not None
             np.testing.assert_array_equal(again.ub, fresh.ub)
+            np.testing.assert_array_equal(again.lb, fresh.lb)
+            # The side approached: the braking velocity's step wherever the joint could get near
+            # enough to need it (a stopping distance from the fastest it can go), else the distance.
+            a, vmax, span = float(ROBOT.a_max[j]), float(ROBOT.v_max[j]), 0.9 * dt
+            cap = max(vmax, abs(v_prev[j]) + a * dt)
+            needs = distance < cap * span + cap * cap / (2.0 * a)
+            bound = braking_velocity(distance, a, dt, span) * span
+            side = fresh.ub[j] if toward > 0 else -fresh.lb[j]
+            assert side == pytest.approx(min(distance, bound) if needs else distance, rel=1e-12)
 
 
 def test_the_braking_box_uses_the_braking_velocity_on_both_sides() -> None:
