@@ -301,14 +301,15 @@ def solve_working_set(p: LeastSquaresQP, ws: WorkingSet) -> FloatArray | None:
         R = list(rows)
         if len(R) > len(free):
             return None
-        B = G[np.ix_(R, free)]
-        d = h[R] - (G[R] @ xfix if xfix is not None else 0.0)
+        GR = G[R]
+        B = GR[:, free]
+        d = h[R] - (GR @ xfix if xfix is not None else 0.0)
         k = len(free)
         Aa = np.zeros((m + k, k))
         Aa[:m] = A[:, free]
         cc = np.zeros(m + k)
         cc[:m] = r
-        swv = np.sqrt(np.broadcast_to(w, (nx,))[free])
+        swv = np.full(k, math.sqrt(w)) if isinstance(w, float) else np.sqrt(w[free])
         Aa.ravel()[m * k :: k + 1] = swv
         if c is not None:
             cc[m:] = -c[free] / swv
@@ -412,6 +413,7 @@ def _try_general(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
     gl = g.tolist()
     mtol, stol = _tolerances(p, xs)
     lam: FloatArray | None = None
+    norms: FloatArray | None = None  # of the working set's rows, with their multipliers
     G = p.G
     if G is not None:
         assert p.h is not None
@@ -423,10 +425,16 @@ def _try_general(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
         if rows:
             free = [i for i, s in enumerate(state) if not s]
             GR = G[list(rows)]
-            sol = np.linalg.lstsq(GR[:, free].T, -g[free], rcond=None)
-            lam = np.asarray(sol[0], dtype=np.float64)
+            # The rows' multipliers: least squares on the free variables' stationarity. The working
+            # set's rows restricted to the free variables have full rank (else the RQ solve above
+            # refused it), so QR (dgels) is exact; numpy's lstsq (an SVD) would cost several times more.
+            _, sol, info = dgels(GR[:, free].T, -g[free])
+            if info != 0:
+                return None
+            lam = sol[: len(rows)]
             g = g + GR.T @ lam
             gl = g.tolist()
+            norms = np.sqrt((GR * GR).sum(axis=1))
     # The sign of a multiplier is only known to the solve's own rounding, which the free variables'
     # stationarity residual shows: a multiplier within a few times that is settled by a release test.
     noise = 0.0
@@ -441,8 +449,7 @@ def _try_general(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
     mtol = max(mtol, 4.0 * noise)
     if lam is not None:
         # A row's multiplier times its row's norm is a gradient component: the same tolerance.
-        assert G is not None
-        norms = np.sqrt(np.einsum("ij,ij->i", G[list(rows)], G[list(rows)]))
+        assert norms is not None
         if (lam * norms < -mtol).any():
             return None
     ambiguous = []

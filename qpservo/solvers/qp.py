@@ -336,14 +336,21 @@ class QP(CheckedSolver):
         scale = z_scale if z_scale > 1.0 else 1.0
         rho = self.regularization * scale
         ws = self._ws
+        box_tried = False
         if constraints and not terms and self.warm_active_set and ws is not None and not ws.rows and len(ws.state) >= n:
             # The last period held no row: try the box alone, and check the rows on its answer
             # (rows it meets are inactive, soft ones with zero slack) before building the full problem.
             inner = try_working_set(assemble(Z, dU, bounds, (), (), rho, z_scale=z_scale), WorkingSet(ws.state[:n], ()))
             if inner is not None and _meets(constraints, inner.x):
                 return self._box_done(Z, dU, bounds, inner, constraints, t0)
+            # With no row held and every slack at 0, that working set's KKT conditions are the box's
+            # and the rows' feasibility: it failed them, so it is not the optimum of the full problem
+            # either (no need to try it again below).
+            box_tried = all(s < 0 for s in ws.state[n:])
         p = assemble(Z, dU, bounds, constraints, terms, rho, z_scale=z_scale)
-        if self.warm_active_set:
+        if box_tried and len(ws.state) != p.lb.shape[0]:  # type: ignore[union-attr]
+            box_tried = False  # another shape: the working set below is a fresh one, worth a try
+        if self.warm_active_set and not box_tried:
             rows = 0 if p.h is None else p.h.shape[0]
             if ws is None or len(ws.state) != p.lb.shape[0] or max(ws.rows, default=-1) >= rows:
                 # A working set of another problem's shape (joints, slacks or rows) says nothing here.
