@@ -345,7 +345,8 @@ class QP(CheckedSolver):
                 return self._box_done(Z, dU, bounds, inner, constraints, t0)
             # With no row held and every slack at 0, that working set's KKT conditions are the box's
             # and the rows' feasibility: it failed them, so it is not the optimum of the full problem
-            # either (no need to try it again below).
+            # either, and is not tried again below (a case decided by rounding goes to the backend,
+            # whose answer is verified in turn).
             box_tried = all(s < 0 for s in ws.state[n:])
         p = assemble(Z, dU, bounds, constraints, terms, rho, z_scale=z_scale)
         if box_tried and len(ws.state) != p.lb.shape[0]:  # type: ignore[union-attr]
