@@ -289,6 +289,10 @@ def _term_factor(P: FloatArray) -> FloatArray:
     return np.sqrt(e[keep])[:, None] * V[:, keep].T
 
 
+_INF = np.full(8, math.inf)
+_INF.flags.writeable = False
+
+
 def assemble(
     Z: FloatArray,
     dU: FloatArray,
@@ -350,8 +354,12 @@ def assemble(
         return LeastSquaresQP(A, b, w, c, bounds.lb, bounds.ub, None, None, n, m, z_scale)
     soft = [k for k, con in enumerate(constraints) if con.soft]
     ns = len(soft)
-    G = np.vstack([con.G for con in constraints])
-    h = np.concatenate([con.h for con in constraints])
+    # concatenate, not vstack/hstack/full: those are Python wrappers costing microseconds each.
+    if len(constraints) == 1:
+        G, h = constraints[0].G, constraints[0].h
+    else:
+        G = np.concatenate([con.G for con in constraints])
+        h = np.concatenate([con.h for con in constraints])
     lb, ub = bounds.lb, bounds.ub
     if ns:
         nx = n + ns
@@ -366,13 +374,17 @@ def assemble(
                 slack_weights.append(con.weight)
             start = stop
         G = Gx
-        A = np.hstack((A, np.zeros((A.shape[0], ns))))
-        wv = np.full(n, rho) if isinstance(w, float) else w
-        w = np.concatenate((wv, slack_weights))
+        Ax = np.zeros((A.shape[0], nx))
+        Ax[:, :n] = A
+        A = Ax
+        wx = np.empty(nx)
+        wx[:n] = w
+        wx[n:] = slack_weights
+        w = wx
         if c is not None:
             c = np.concatenate((c, np.zeros(ns)))
         lb = np.concatenate((lb, np.zeros(ns)))
-        ub = np.concatenate((ub, np.full(ns, math.inf)))
+        ub = np.concatenate((ub, _INF[:ns] if ns <= _INF.shape[0] else np.full(ns, math.inf)))
     box = None if terms else LeastSquaresQP(Z, dU, rho, None, bounds.lb, bounds.ub, None, None, n, m, z_scale)
     return LeastSquaresQP(A, b, w, c, lb, ub, G, h, n, m, z_scale * n / A.shape[1], box)
 
