@@ -62,6 +62,8 @@ DEFAULT_DECAY = 0.6
 _NO_ROWS: dict[int, tuple[FloatArray, FloatArray]] = {}
 _NO_CONTEXT = contextlib.nullcontext()
 _SIDE_SIGN = np.array((1.0, -1.0))  # the sign of motion toward the upper (0) and the lower (1) limits
+_INF = np.full(8, math.inf)  # the slacks' upper bounds
+_INF.flags.writeable = False
 
 
 def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
@@ -239,6 +241,7 @@ class Predictive(CheckedSolver):
         self._timing: tuple[Any, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] | None = None
         self._capacity = 0  # rows of the last problem (padded), and its variables
         self._total = 0
+        self._finite_accel = True  # whether the cached stage acceleration box is finite everywhere
 
     # -- the plain solver interface: the one-step QP ----------------------------------------------
     def solve_trusted(
@@ -534,7 +537,7 @@ class Predictive(CheckedSolver):
             fs = np.zeros(total)
             fs[:nx] = f * inv
             lbs = np.concatenate((lb, np.zeros(ns)))
-            ubs = np.concatenate((ub, np.full(ns, inf)))
+            ubs = np.concatenate((ub, _INF[:ns] if ns <= _INF.shape[0] else np.full(ns, inf)))
         rows = [G for G, _ in hard] + [G for G, _, _ in soft]
         if rows:
             # Rows padded with empty ones (0 <= 1) up to a capacity that only grows: the problem keeps
@@ -554,10 +557,12 @@ class Predictive(CheckedSolver):
                     Gs[r : r + G.shape[0], nx + j] = -1.0
                     Hs[nx + j, nx + j] += soft[j][2] * inv
                 r += G.shape[0]
-            hs = np.ones(self._capacity)
+            hs = np.empty(self._capacity)  # np.ones is a Python wrapper: fill costs less
+            hs.fill(1.0)
             hs[:m] = np.concatenate([h for _, h in hard] + [h for _, h, _ in soft])
         elif self._capacity and total == self._total:
-            Gs, hs = np.zeros((self._capacity, total)), np.ones(self._capacity)
+            Gs, hs = np.zeros((self._capacity, total)), np.empty(self._capacity)
+            hs.fill(1.0)
         else:
             Gs, hs = _NO_ROWS[total] if total in _NO_ROWS else _no_rows(total)
         return QPProblem(Hs, fs, lbs, ubs, Gs, hs, ridge, scale, nx)
@@ -576,6 +581,7 @@ class Predictive(CheckedSolver):
         ub = np.tile(A, self._structure.blocks)
         out = (V, A, -ub, ub)
         self._timing = (key, out)
+        self._finite_accel = math.isfinite(A.sum())
         return out
 
     def _limits_known(self, limits: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
@@ -614,7 +620,7 @@ class Predictive(CheckedSolver):
         span = ctx.dt - ctx.tau
         # How far each stage's step can go toward each side (per joint), ignoring the velocity box:
         # stage 0 within the servo's box, then A more per stage (a superset with blocks).
-        if math.isfinite(A.sum()):
+        if self._finite_accel:
             grow = st.stages * A  # (N, n)
         else:
             with np.errstate(invalid="ignore"):
