@@ -136,14 +136,19 @@ def test_limits_and_terms_that_change_every_period_match_a_fresh_solver_each_per
 
     robot, camera = pa10(), pa10_camera()
     limits = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit(), FieldOfView(margin=300.0))
-    for backend in ("daqp", "proxqp", "osqp"):
-        warm = ImageServo(robot, camera, QP(backend), target=_start_pixels(), limits=limits, terms=(Posture(),))
-        fresh_servo = ImageServo(robot, camera, QP(backend), target=_start_pixels(), limits=limits, terms=(Posture(),))
+    # Without terms the QP first tries the box alone and checks the rows on its answer (and skips the
+    # working set the rows refused): that path too must equal a fresh solve. With a margin of 150 px
+    # this run takes it on 21 periods, where the rows refuse the box optimum on 2.
+    inside = (*limits[:3], FieldOfView(margin=150.0))
+    cases = (("daqp", (Posture(),), limits), ("proxqp", (Posture(),), limits), ("osqp", (Posture(),), limits))
+    for backend, terms, limits in (*cases, ("daqp", (), inside), ("osqp", (), inside)):
+        warm = ImageServo(robot, camera, QP(backend), target=_start_pixels(), limits=limits, terms=terms)
+        fresh_servo = ImageServo(robot, camera, QP(backend), target=_start_pixels(), limits=limits, terms=terms)
 
         fresh_servo.solver = _Fresh(backend)  # type: ignore[assignment]
         a, b = _moving_marker_run(warm), _moving_marker_run(fresh_servo)
         for k, (x, y) in enumerate(zip(a, b, strict=True)):
-            np.testing.assert_allclose(x, y, atol=1e-7, err_msg=f"{backend}, period {k}")
+            np.testing.assert_allclose(x, y, atol=1e-7, err_msg=f"{backend}, terms {terms}, period {k}")
 
 
 def test_step_dq_is_the_callers_own_array() -> None:
