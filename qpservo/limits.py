@@ -338,8 +338,9 @@ class VelocityLimit(Limit):
         if s > 1.0:
             raise RangeError(f"scale: expected a fraction of the velocity limits in (0, 1], got {s}")
         self.scale = s
-        # (span, robot.limits, box): the box of the last period's timing and robot (read-only arrays).
-        self._box: tuple[float, Any, Constraint] | None = None
+        # (span, robot.limits, box, scale): the box of the last period's timing, robot and scale
+        # (read-only arrays).
+        self._box: tuple[float, Any, Constraint, float] | None = None
 
     def compute(self, context: StepContext) -> Constraint:
         """The velocity box ``±scale · v_max (dt − tau)``.
@@ -357,12 +358,12 @@ class VelocityLimit(Limit):
         span = context.dt - context.tau
         limits = context.robot.limits
         cached = self._box
-        if cached is None or cached[0] != span or cached[1] is not limits:
+        if cached is None or cached[0] != span or cached[1] is not limits or cached[3] != self.scale:
             vel = limits.v_max * (self.scale * span)
             neg = -vel
             vel.flags.writeable = False
             neg.flags.writeable = False
-            cached = self._box = (span, limits, _constraint((neg, vel, None)))
+            cached = self._box = (span, limits, _constraint((neg, vel, None)), self.scale)
         return cached[2]
 
     def __repr__(self) -> str:
@@ -561,8 +562,8 @@ class AccelerationLimit(Limit):
         if s > 1.0:
             raise RangeError(f"scale: expected a fraction of the acceleration limits in (0, 1], got {s}")
         self.scale = s
-        # (dt, span, robot.limits, a_max · scale · dt · span): the last period's allowed change [rad].
-        self._change: tuple[float, float, Any, FloatArray] | None = None
+        # (dt, span, robot.limits, a_max · scale · dt · span, scale): the last period's allowed change [rad].
+        self._change: tuple[float, float, Any, FloatArray, float] | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
         """The robot needs finite acceleration limits.
@@ -602,8 +603,8 @@ class AccelerationLimit(Limit):
         span = dt - context.tau
         limits = context.robot.limits
         cached = self._change
-        if cached is None or cached[0] != dt or cached[1] != span or cached[2] is not limits:
-            cached = self._change = (dt, span, limits, limits.a_max * (self.scale * dt * span))
+        if cached is None or cached[0] != dt or cached[1] != span or cached[2] is not limits or cached[4] != self.scale:
+            cached = self._change = (dt, span, limits, limits.a_max * (self.scale * dt * span), self.scale)
         change = cached[3]
         centre = context.v_prev * span
         return Constraint(centre - change, centre + change)
@@ -751,8 +752,9 @@ class FieldOfView(Limit):
         self.weight = positive_float(weight, "weight", what="a slack weight")
         # The image box as the rows' constant part, ``[hi; −lo]`` (4N,), and 1/a_max (n,), cached.
         self._box: FloatArray | None = None
-        self._shape: tuple[int, int, int] = (0, 0, 0)
-        self._inverse_accel: FloatArray | None = None
+        self._shape: tuple[int, int, int, float] = (0, 0, 0, 0.0)
+        self._lo: FloatArray | None = None
+        self._accel_step: tuple[float, FloatArray, FloatArray] | None = None  # (dt, a_max, a_max dt)
 
     def check(self, robot: Any, camera: Any) -> None:
         """The camera needs an image size, and the margin must leave room inside it.
@@ -799,19 +801,19 @@ class FieldOfView(Limit):
             and ``−0.5 + margin``.
         """
         self._cache(camera, n_points)
-        assert self._box is not None
-        half = 2 * n_points
-        return self._box[:half], -self._box[half:]
+        assert self._box is not None and self._lo is not None
+        return self._box[: 2 * n_points], self._lo
 
     def _cache(self, camera: Any, n_points: int) -> FloatArray:
         """``[hi; −lo]`` (4N,) [px], the rows' right-hand side with every point at 0 (cached)."""
-        key = (int(camera.width), int(camera.height), n_points)
+        key = (int(camera.width), int(camera.height), n_points, self.margin)
         if self._box is None or self._shape != key:
             hi = np.tile([camera.width - 0.5 - self.margin, camera.height - 0.5 - self.margin], n_points)
             lo = np.full(2 * n_points, -0.5 + self.margin)
             box = np.concatenate((hi, -lo))
             box.flags.writeable = False
-            self._box = box
+            lo.flags.writeable = False
+            self._box, self._lo = box, lo
             self._shape = key
         return self._box
 
@@ -839,12 +841,13 @@ class FieldOfView(Limit):
             s = s + context.feedforward.ravel()
         G = np.concatenate((Z, -Z))
         if self.braking:
-            inverse = self._inverse_accel
-            if inverse is None or inverse.shape != context.v_prev.shape:
-                inverse = self._inverse_accel = 1.0 / context.robot.a_max
-            # T_max = max_i (|v_prev,i| + a_max,i dt) / a_max,i = dt + max_i |v_prev,i| / a_max,i.
+            a = context.robot.a_max
             dt = context.dt
-            stop = dt + float((abs(context.v_prev) * inverse).max())
+            # T_max = max_i (|v_prev,i| + a_max,i dt) / a_max,i; a_max dt kept for the timing and robot.
+            kept = self._accel_step
+            if kept is None or kept[0] != dt or kept[1] is not a:
+                kept = self._accel_step = (dt, a, a * dt)
+            stop = float(((abs(context.v_prev) + kept[2]) / a).max())
             G *= 1.0 + stop / (2.0 * (dt - context.tau))
         h = np.concatenate((-s, s))
         h += box

@@ -32,6 +32,7 @@ from .measurement import MIN_DEPTH, Measurement, MeasurementSource, ProjectedPoi
 from .robot import Robot
 from .sequences import MARKER_START, load_sequence, marker_points, rpy_from_rotation
 from .solvers.base import StepSolver
+from .solvers.problem import row_excess
 from .task import Depth, Interaction, check_depth
 from .terms import Term
 from .trace import Trace
@@ -238,7 +239,7 @@ def _loop(run: _Run, log: _Log) -> None:
         log.slack[k] = step.slack
         if out.rows:
             # What the step taken broke of the rows it was given (a baseline ignores them).
-            log.row_excess[k] = max(0.0, *(float((c.G.dot(step.dq) - c.h).max()) for c in out.rows if c.h.shape[0]))
+            log.row_excess[k] = row_excess(out.rows, step.dq)
         log.iterations[k] = step.iterations
         if run.measured_tau:
             log.tau[k] = time.perf_counter() - t0 + m.elapsed

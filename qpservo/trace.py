@@ -303,7 +303,13 @@ class Trace:
         for j in range(npts):
             header += [f"u{j + 1} [px]", f"v{j + 1} [px]", f"error{j + 1} [px]"]
         header += ["step_error [px]", "tau [s]", "solve_time [us]", "status", "active_bounds", "lost"]
-        header += ["velocity_violation", "position_violation", "acceleration_ratio", "slack [px]", "row_excess"]
+        header += [
+            "velocity_violation",
+            "position_violation",
+            "acceleration_ratio",
+            "slack [px]",
+            "row_excess [row units]",
+        ]
         e = self.step_error
         vv, pv = self.velocity_violation, self.position_violation
         ar = self.acceleration_ratio

@@ -280,6 +280,43 @@ def test_field_of_view_braking_rows_scale_the_prediction_by_the_stopping_time() 
         np.testing.assert_allclose(rows.h, np.concatenate((hi - s, s - lo)), rtol=1e-14)
 
 
+def test_limits_shared_by_two_robots_use_each_robots_own_limits() -> None:
+    """A limit object in a tuple shared by two servos (same joint count, other limits) must not keep
+    the first robot's numbers: the braking field of view's a_max, the velocity box, the acceleration
+    change; and a scale assigned after use takes effect."""
+    other = panda()  # 7 joints too, with other velocity and acceleration limits
+    shared = (FieldOfView(margin=10.0, braking=True), VelocityLimit(), AccelerationLimit())
+    for limit in shared:
+        limit.check(ROBOT, CAMERA)
+    for robot in (ROBOT, other, ROBOT):
+        ctx = pa10_context(1)
+        ctx = make_context(
+            robot,
+            ctx.q if robot is ROBOT else robot.home,
+            dt=ctx.dt,
+            tau=ctx.tau,
+            v_prev=ctx.v_prev,
+            camera=CAMERA,
+            pixels=ctx.pixels,
+            depths=ctx.depths,
+            Z=ctx.Z,
+        )
+        fresh = (FieldOfView(margin=10.0, braking=True), VelocityLimit(), AccelerationLimit())
+        for used, new in zip(shared, fresh, strict=True):
+            got, want = used.compute(ctx), new.compute(ctx)
+            if got.rows is not None:
+                assert want.rows is not None
+                np.testing.assert_array_equal(got.rows.G, want.rows.G)
+                np.testing.assert_array_equal(got.rows.h, want.rows.h)
+            else:
+                np.testing.assert_array_equal(got.ub, want.ub)  # type: ignore[arg-type]
+    velocity = shared[1]
+    assert isinstance(velocity, VelocityLimit)
+    velocity.scale = 0.5
+    ctx = pa10_context(2)
+    np.testing.assert_array_equal(velocity.compute(ctx).ub, VelocityLimit(scale=0.5).compute(ctx).ub)  # type: ignore[arg-type]
+
+
 def test_field_of_view_arguments() -> None:
     with pytest.raises(RangeError, match="margin"):
         FieldOfView(margin=-1.0)

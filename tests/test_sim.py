@@ -251,3 +251,38 @@ def test_the_rows_a_step_breaks_are_counted_for_every_controller(robot: Robot, c
     assert float(qp.dq[:, 0].max()) <= 1e-9
     # Without rows nothing is counted.
     assert simulate(robot, camera, "medium", 3, solver=PseudoInverse(), dt=0.05).summary()["row_violations"] == 0
+
+
+class _NoRowsThisPeriod(Limit):
+    """A user's limit that has rows to give only sometimes: this period none (a (0, n) matrix)."""
+
+    name = "nothing this period"
+
+    def compute(self, context: StepContext) -> Constraint:
+        n = context.v_prev.shape[0]
+        return Constraint(rows=LinearInequality(np.zeros((0, n)), np.zeros(0)))
+
+
+def test_a_limit_giving_no_rows_constrains_nothing(robot: Robot, camera: Camera) -> None:
+    """Rows with no row in them are accepted: the run is that without the limit (the QP solves the
+    box problem, no fallback) and nothing is counted as broken."""
+    limits = (VelocityLimit(), PositionLimit(), _NoRowsThisPeriod())
+    for solver in (PseudoInverse, lambda: QP("daqp")):
+        with_empty = simulate(robot, camera, "medium", 3, solver=solver(), dt=0.02, limits=limits)
+        plain = simulate(robot, camera, "medium", 3, solver=solver(), dt=0.02)
+        np.testing.assert_array_equal(with_empty.dq, plain.dq)
+        assert with_empty.summary()["fallbacks"] == 0
+        assert with_empty.summary()["row_violations"] == 0
+
+
+def test_row_excess_of_a_step() -> None:
+    """``max(G dq − h)``, 0 when every row holds or there are none, inf for NaN."""
+    from qpservo.solvers.problem import row_excess
+
+    G = np.array([[1.0, 0.0], [0.0, 2.0]])
+    rows = (LinearInequality(G, np.array([1.0, 1.0])), LinearInequality(np.zeros((0, 2)), np.zeros(0)))
+    assert row_excess(rows, np.array([0.5, 0.25])) == 0.0
+    assert row_excess(rows, np.array([1.5, 0.25])) == 0.5
+    assert row_excess(rows, np.array([0.0, 1.0])) == 1.0
+    assert row_excess((), np.array([9.0, 9.0])) == 0.0
+    assert row_excess(rows, np.array([np.nan, 0.0])) == np.inf

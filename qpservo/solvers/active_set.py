@@ -425,9 +425,11 @@ def _try_general(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
         if rows:
             free = [i for i, s in enumerate(state) if not s]
             GR = G[list(rows)]
-            # The rows' multipliers: least squares on the free variables' stationarity. The working
-            # set's rows restricted to the free variables have full rank (else the RQ solve above
-            # refused it), so QR (dgels) is exact; numpy's lstsq (an SVD) would cost several times more.
+            # The rows' multipliers: least squares on the free variables' stationarity, by QR (dgels;
+            # numpy's lstsq, an SVD, would cost several times more). QR assumes the working set's rows
+            # restricted to the free variables have full rank: dgels refuses an exactly dependent set
+            # (info > 0, the working set is refused); a nearly dependent one gives huge multipliers,
+            # whose signs the checks below then refuse, as they did with lstsq.
             _, sol, info = dgels(GR[:, free].T, -g[free])
             if info != 0:
                 return None

@@ -43,6 +43,7 @@ __all__ = [
     "check_terms",
     "mean_diagonal",
     "regularization_weight",
+    "row_excess",
 ]
 
 DEFAULT_SOFT_WEIGHT = 1e4
@@ -94,6 +95,31 @@ class LinearInequality(NamedTuple):
     soft: bool = False
     weight: float = DEFAULT_SOFT_WEIGHT
     name: str = ""
+
+
+def row_excess(rows: Sequence[LinearInequality], dq: FloatArray) -> float:
+    """How far a step breaks rows: ``max(G dq − h)`` over every row, 0 if all hold (or there are none).
+
+    Parameters
+    ----------
+    rows
+        Inequality rows ``G dq <= h`` (any number of rows each, none included).
+    dq
+        ``(n,)`` the step [rad].
+
+    Returns
+    -------
+    float
+        The largest excess, in the rows' units (px for the field of view), >= 0; inf if a row's value
+        is NaN (a step that cannot be checked is never taken for one that holds).
+    """
+    worst = 0.0
+    for c in rows:
+        if c.h.shape[0]:
+            gap = float((c.G.dot(dq) - c.h).max())
+            if not gap <= worst:  # larger, or NaN
+                worst = gap if gap == gap else math.inf
+    return worst
 
 
 def check_terms(terms: Sequence[QuadraticTerm], n: int) -> tuple[QuadraticTerm, ...]:

@@ -335,6 +335,11 @@ class QP(CheckedSolver):
         z_scale = float(flat.dot(flat)) / n
         scale = z_scale if z_scale > 1.0 else 1.0
         rho = self.regularization * scale
+        if constraints:
+            for c in constraints:
+                if not c.h.shape[0]:  # a limit may give no rows this period: they constrain nothing
+                    constraints = [c for c in constraints if c.h.shape[0]]
+                    break
         ws = self._ws
         box_tried = False
         if constraints and not terms and self.warm_active_set and ws is not None and not ws.rows and len(ws.state) >= n:
