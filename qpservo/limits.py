@@ -754,7 +754,9 @@ class FieldOfView(Limit):
         self._box: FloatArray | None = None
         self._shape: tuple[int, int, int, float] = (0, 0, 0, 0.0)
         self._lo: FloatArray | None = None
-        self._accel_step: tuple[float, FloatArray, FloatArray] | None = None  # (dt, a_max, a_max dt)
+        self._camera: Any = None  # the camera the box was last checked for
+        # (dt, a_max, [(a_max,i dt, a_max,i)]): the braking rows' constants for the last timing and robot.
+        self._accel_step: tuple[float, FloatArray, list[tuple[float, float]]] | None = None
 
     def check(self, robot: Any, camera: Any) -> None:
         """The camera needs an image size, and the margin must leave room inside it.
@@ -806,7 +808,15 @@ class FieldOfView(Limit):
 
     def _cache(self, camera: Any, n_points: int) -> FloatArray:
         """``[hi; −lo]`` (4N,) [px], the rows' right-hand side with every point at 0 (cached)."""
+        if (
+            self._box is not None
+            and self._camera is camera
+            and self._shape[2] == n_points
+            and self._shape[3] == self.margin
+        ):
+            return self._box
         key = (int(camera.width), int(camera.height), n_points, self.margin)
+        self._camera = camera
         if self._box is None or self._shape != key:
             hi = np.tile([camera.width - 0.5 - self.margin, camera.height - 0.5 - self.margin], n_points)
             lo = np.full(2 * n_points, -0.5 + self.margin)
@@ -843,11 +853,16 @@ class FieldOfView(Limit):
         if self.braking:
             a = context.robot.a_max
             dt = context.dt
-            # T_max = max_i (|v_prev,i| + a_max,i dt) / a_max,i; a_max dt kept for the timing and robot.
+            # T_max = max_i (|v_prev,i| + a_max,i dt) / a_max,i, on Python floats (the same IEEE
+            # operations as numpy's, without its per-call cost); a_max dt kept for the timing and robot.
             kept = self._accel_step
             if kept is None or kept[0] != dt or kept[1] is not a:
-                kept = self._accel_step = (dt, a, a * dt)
-            stop = float(((abs(context.v_prev) + kept[2]) / a).max())
+                kept = self._accel_step = (dt, a, list(zip((a * dt).tolist(), a.tolist(), strict=True)))
+            vp = context.v_prev.tolist()
+            if math.isfinite(sum(vp)):
+                stop = max([(abs(v) + step) / accel for v, (step, accel) in zip(vp, kept[2], strict=True)])
+            else:
+                stop = math.nan  # as numpy's max: the rows become NaN, which the solvers refuse
             G *= 1.0 + stop / (2.0 * (dt - context.tau))
         h = np.concatenate((-s, s))
         h += box
