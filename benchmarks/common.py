@@ -7,6 +7,7 @@ baseline is ``PseudoInverse("scale")`` with the velocity and position box; ``qp-
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import subprocess
@@ -269,6 +270,33 @@ def panda_models() -> tuple[Robot, Camera]:
 def robot_models(robot: str) -> tuple[Robot, Camera]:
     """The models of ``--robot``: ``"pa10"`` (the 2016 workcell) or ``"panda"``."""
     return panda_models() if robot == "panda" else pa10_models()
+
+
+def whole_number(text: str) -> int:
+    """An argparse type: a whole number >= 1 (steps, workers, counts).
+
+    Parameters
+    ----------
+    text
+        The flag's value.
+
+    Returns
+    -------
+    int
+        The number.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        If ``text`` is not a whole number >= 1.
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
 
 
 def _git_commit() -> str:

@@ -272,26 +272,18 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The command-line flags."""
+    from benchmarks.common import whole_number  # here: the campaign imports qpservo only when it runs
+
     p = argparse.ArgumentParser(
         prog="python -m benchmarks.fuzz",
         description="qpservo's reliability campaign (issue 13): OUT/reliability.md and OUT/figures/reliability/.",
     )
-    p.add_argument("--steps", type=_positive, default=DEFAULT_STEPS, help="fuzzed solver steps (default 10⁶)")
+    p.add_argument("--steps", type=whole_number, default=DEFAULT_STEPS, help="fuzzed solver steps (default 10⁶)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--out", type=Path, default=ROOT / "docs", help="where reliability.md goes (default docs/)")
-    p.add_argument("--jobs", type=_positive, default=1, help="worker processes of the fuzz (default 1)")
+    p.add_argument("--jobs", type=whole_number, default=1, help="worker processes of the fuzz (default 1)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument(
         "--save", type=Path, default=None, help="also pickle every result (with the image crops) to this file"

@@ -45,7 +45,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import sparse
 
-from benchmarks.common import VELOCITY_LIMITS, acceleration_limits, environment, get_controller, pa10_models
+from benchmarks.common import (
+    VELOCITY_LIMITS,
+    acceleration_limits,
+    environment,
+    get_controller,
+    pa10_models,
+    whole_number,
+)
 from benchmarks.horizon import RUNS
 from qpservo import Camera, Robot, Trace, simulate
 from qpservo._validation import FloatArray
@@ -1449,16 +1456,6 @@ def _positive(text: str) -> float:
     return value
 
 
-def _whole(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The command's flags."""
     p = _Parser(
@@ -1480,7 +1477,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--solver", choices=BACKENDS, default="osqp", help="the SCP's sparse QP backend (default osqp)")
     p.add_argument("--controllers", default=None, help="comma list of controllers to compare (default: the family's)")
-    p.add_argument("--max-steps", type=_whole, default=None, help="keep only the sequence's first steps")
+    p.add_argument("--max-steps", type=whole_number, default=None, help="keep only the sequence's first steps")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"where to write the paths (default {DEFAULT_OUT})")
     p.add_argument(
         "--check", action="store_true", help="also solve the first steps (8, or --max-steps) with scipy.optimize"

@@ -39,7 +39,7 @@ from .backends import QPBackend, make_backend
 from .backends.base import as_answer
 from .base import CheckedSolver, Step, StepStatus, finish_step
 from .pinv import fallback_step
-from .problem import LinearInequality, QPProblem, QuadraticTerm
+from .problem import LinearInequality, QPProblem, QuadraticTerm, slack_upper_bounds
 from .qp import QP
 
 __all__ = ["DEFAULT_DECAY", "DEFAULT_HORIZON", "DEFAULT_MOVES", "Predictive", "check_horizon", "check_moves"]
@@ -62,8 +62,6 @@ DEFAULT_DECAY = 0.6
 _NO_ROWS: dict[int, tuple[FloatArray, FloatArray]] = {}
 _NO_CONTEXT = contextlib.nullcontext()
 _SIDE_SIGN = np.array((1.0, -1.0))  # the sign of motion toward the upper (0) and the lower (1) limits
-_INF = np.full(8, math.inf)  # the slacks' upper bounds
-_INF.flags.writeable = False
 
 
 def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
@@ -473,7 +471,6 @@ class Predictive(CheckedSolver):
         f = -(Z.T.dot(Bm.T).dot(st.C2)).T.ravel()  # −Aᵀb: block b is −Zᵀ Σ_j C2[j,b] b_j
 
         velocity, accel, position, fov = self._limits_known(limits)
-        inf = math.inf
         V, A, lb_later, ub_later = self._period_limits(robot, dt, span, velocity, accel, n)
         lo0, hi0 = bounds.lb, bounds.ub
         lb = lb_later.copy()
@@ -537,7 +534,7 @@ class Predictive(CheckedSolver):
             fs = np.zeros(total)
             fs[:nx] = f * inv
             lbs = np.concatenate((lb, np.zeros(ns)))
-            ubs = np.concatenate((ub, _INF[:ns] if ns <= _INF.shape[0] else np.full(ns, inf)))
+            ubs = np.concatenate((ub, slack_upper_bounds(ns)))
         rows = [G for G, _ in hard] + [G for G, _, _ in soft]
         if rows:
             # Rows padded with empty ones (0 <= 1) up to a capacity that only grows: the problem keeps

@@ -44,6 +44,7 @@ __all__ = [
     "mean_diagonal",
     "regularization_weight",
     "row_excess",
+    "slack_upper_bounds",
 ]
 
 DEFAULT_SOFT_WEIGHT = 1e4
@@ -319,6 +320,22 @@ _INF = np.full(8, math.inf)
 _INF.flags.writeable = False
 
 
+def slack_upper_bounds(count: int) -> FloatArray:
+    """``(count,)`` +inf: the upper bounds of ``count`` slack variables (read-only for a few).
+
+    Parameters
+    ----------
+    count
+        Number of slacks, >= 0.
+
+    Returns
+    -------
+    ndarray
+        ``+inf`` each (a shared read-only array when ``count <= 8``: concatenate it, do not write to it).
+    """
+    return _INF[:count] if count <= _INF.shape[0] else np.full(count, math.inf)
+
+
 def assemble(
     Z: FloatArray,
     dU: FloatArray,
@@ -410,7 +427,7 @@ def assemble(
         if c is not None:
             c = np.concatenate((c, np.zeros(ns)))
         lb = np.concatenate((lb, np.zeros(ns)))
-        ub = np.concatenate((ub, _INF[:ns] if ns <= _INF.shape[0] else np.full(ns, math.inf)))
+        ub = np.concatenate((ub, slack_upper_bounds(ns)))
     box = None if terms else LeastSquaresQP(Z, dU, rho, None, bounds.lb, bounds.ub, None, None, n, m, z_scale)
     return LeastSquaresQP(A, b, w, c, lb, ub, G, h, n, m, z_scale * n / A.shape[1], box)
 

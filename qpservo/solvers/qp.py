@@ -64,6 +64,7 @@ from .problem import (
     check_constraints,
     check_terms,
     mean_diagonal,
+    row_excess,
 )
 
 __all__ = ["QP"]
@@ -130,14 +131,6 @@ def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
     if worst > ROW_TOL:
         return f"a row is broken by {worst:.3g} of its scale", out
     return "", out
-
-
-def _meets(constraints: Sequence[LinearInequality], x: FloatArray) -> bool:
-    """Whether ``x`` (the joints) meets every row of ``constraints`` with zero slack (False for NaN)."""
-    for c in constraints:  # noqa: SIM110 - a loop: all() over a generator costs more for one or two
-        if not (c.G.dot(x) <= c.h).all():
-            return False
-    return True
 
 
 #: How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``.
@@ -346,7 +339,7 @@ class QP(CheckedSolver):
             # The last period held no row: try the box alone, and check the rows on its answer
             # (rows it meets are inactive, soft ones with zero slack) before building the full problem.
             inner = try_working_set(assemble(Z, dU, bounds, (), (), rho, z_scale=z_scale), WorkingSet(ws.state[:n], ()))
-            if inner is not None and _meets(constraints, inner.x):
+            if inner is not None and row_excess(constraints, inner.x) <= 0.0:
                 return self._box_done(Z, dU, bounds, inner, constraints, t0)
             # With no row held and every slack at 0, that working set's KKT conditions are the box's
             # and the rows' feasibility: it failed them, so it is not the optimum of the full problem
