@@ -801,8 +801,18 @@ class FieldOfView(Limit):
         hi, lo
             ``(2N,)`` [px], read-only: ``width − 0.5 − margin`` (u) or ``height − 0.5 − margin`` (v),
             and ``−0.5 + margin``.
+
+        Raises
+        ------
+        RangeError
+            If ``n_points`` is not a whole number >= 1 or the camera has no image size.
         """
-        self._cache(camera, n_points)
+        if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)) or n_points < 1:
+            raise RangeError(f"n_points: expected a number of points >= 1, got {n_points!r}")
+        width, height = getattr(camera, "width", None), getattr(camera, "height", None)
+        if not (isinstance(width, (int, float)) and isinstance(height, (int, float))):
+            raise RangeError("camera: FieldOfView needs a camera with an image size (width, height) [px]")
+        self._cache(camera, int(n_points))
         assert self._box is not None and self._lo is not None
         return self._box[: 2 * n_points], self._lo
 

@@ -540,3 +540,32 @@ def test_the_braking_box_uses_the_braking_velocity_on_both_sides() -> None:
             if expected_ub is not None and expected_lb is not None:
                 assert bounds.ub[i] == pytest.approx(expected_ub, rel=1e-12, abs=1e-16)
                 assert bounds.lb[i] == pytest.approx(expected_lb, rel=1e-12, abs=1e-16)
+
+
+@given(
+    st.integers(16, 4000),
+    st.integers(16, 4000),
+    st.floats(0.0, 1.0),
+    st.integers(1, 12),
+)
+def test_field_of_view_image_box_is_inside_the_image(width: int, height: int, share: float, points: int) -> None:
+    """For any image, margin and number of points: ``(2N,)`` read-only bounds, lo <= hi, inside the image."""
+    margin = share * (0.5 * min(width, height) - 1e-6)
+    camera = Camera(fx=500.0, fy=500.0, cx=width / 2, cy=height / 2, width=width, height=height)
+    fov = FieldOfView(margin=margin)
+    fov.check(ROBOT, camera)
+    hi, lo = fov.image_box(camera, points)
+    assert hi.shape == lo.shape == (2 * points,)
+    assert np.isfinite(hi).all() and np.isfinite(lo).all()
+    assert (lo <= hi).all() and (lo >= -0.5).all()
+    np.testing.assert_array_equal(hi[0::2], width - 0.5 - margin)
+    np.testing.assert_array_equal(hi[1::2], height - 0.5 - margin)
+    assert not hi.flags.writeable and not lo.flags.writeable
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, None])
+def test_field_of_view_image_box_refuses_a_bad_number_of_points(bad: object) -> None:
+    with pytest.raises(RangeError, match="n_points"):
+        FieldOfView().image_box(CAMERA, bad)  # type: ignore[arg-type]
+    with pytest.raises(RangeError, match="camera"):
+        FieldOfView().image_box(object(), 3)

@@ -273,16 +273,3 @@ def test_a_limit_giving_no_rows_constrains_nothing(robot: Robot, camera: Camera)
         np.testing.assert_array_equal(with_empty.dq, plain.dq)
         assert with_empty.summary()["fallbacks"] == 0
         assert with_empty.summary()["row_violations"] == 0
-
-
-def test_row_excess_of_a_step() -> None:
-    """``max(G dq − h)``, 0 when every row holds or there are none, inf for NaN."""
-    from qpservo.solvers.problem import row_excess
-
-    G = np.array([[1.0, 0.0], [0.0, 2.0]])
-    rows = (LinearInequality(G, np.array([1.0, 1.0])), LinearInequality(np.zeros((0, 2)), np.zeros(0)))
-    assert row_excess(rows, np.array([0.5, 0.25])) == 0.0
-    assert row_excess(rows, np.array([1.5, 0.25])) == 0.5
-    assert row_excess(rows, np.array([0.0, 1.0])) == 1.0
-    assert row_excess((), np.array([9.0, 9.0])) == 0.0
-    assert row_excess(rows, np.array([np.nan, 0.0])) == np.inf

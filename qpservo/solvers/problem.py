@@ -113,10 +113,28 @@ def row_excess(rows: Sequence[LinearInequality], dq: FloatArray) -> float:
     float
         The largest excess, in the rows' units (px for the field of view), >= 0; inf if a row's value
         is NaN (a step that cannot be checked is never taken for one that holds).
+
+    Raises
+    ------
+    ShapeError
+        If ``dq`` is not an ``(n,)`` float array, or a row set's ``G`` is not ``(m, n)`` with ``h``
+        ``(m,)``.
     """
+    if type(dq) is not np.ndarray or dq.ndim != 1:
+        raise ShapeError(f"dq: expected an (n,) step [rad], got {np.shape(dq)}")
+    n = dq.shape[0]
     worst = 0.0
-    for c in rows:
-        if c.h.shape[0]:
+    for i, c in enumerate(rows):
+        G, h = c.G, c.h
+        if (
+            type(G) is not np.ndarray
+            or type(h) is not np.ndarray
+            or G.ndim != 2
+            or h.shape != (G.shape[0],)
+            or G.shape[1] != n
+        ):
+            raise ShapeError(f"rows[{i}]: expected G (m, {n}) and h (m,) arrays, got {np.shape(G)} and {np.shape(h)}")
+        if h.shape[0]:
             gap = float((c.G.dot(dq) - c.h).max())
             if not gap <= worst:  # larger, or NaN
                 worst = gap if gap == gap else math.inf
@@ -332,7 +350,14 @@ def slack_upper_bounds(count: int) -> FloatArray:
     -------
     ndarray
         ``+inf`` each (a shared read-only array when ``count <= 8``: concatenate it, do not write to it).
+
+    Raises
+    ------
+    RangeError
+        If ``count`` is not a whole number >= 0.
     """
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+        raise RangeError(f"count: expected a number of slacks >= 0, got {count!r}")
     return _INF[:count] if count <= _INF.shape[0] else np.full(count, math.inf)
 
 
