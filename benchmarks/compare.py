@@ -165,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the 2016 baseline and qpservo's QP controllers on the same marker sequences across ΔT, "
         "and compare pixel errors, limit violations and solve times.",
         epilog=f"Controllers on this machine: {_controller_help()}. The baseline is {BASELINE} "
-        f"(the 2016 report's pseudo-inverse step, scaled to the velocity limits); with acceleration limits, "
+        f"(the 2016 least-norm step, scaled as a whole to the velocity limits; pinv-clip clips each joint, "
+        f"as the 2016 code did); with acceleration limits, "
         f"{ACCELERATION_BASELINE}.",
     )
     p.add_argument(

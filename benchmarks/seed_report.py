@@ -2,10 +2,12 @@
 
     python -m benchmarks.seed_report --out DIR [--quick] [--workers N]
 
-The 2016 baseline is :class:`~qpservo.solvers.PseudoInverse` ``("scale")``: the least-norm step,
-scaled down as a whole when it breaks a velocity limit. The QP is :class:`~qpservo.solvers.QP`
-``("daqp")``. Both run the same loop: fixed depth 0.5 m in the interaction matrix, gain 1, modelled
-compute time τ = 0, the projected (exact) marker points as measurement. Written to DIR:
+The 2016 baseline is :class:`~qpservo.solvers.PseudoInverse` ``("clip")`` (``pinv-clip``): the
+least-norm step, each joint clipped to its velocity limit, as the 2016 code's ``saturateDQ`` did;
+``pinv-scale`` (the step scaled down as a whole, qpservo's other benchmarks' baseline) runs beside it.
+The QP is :class:`~qpservo.solvers.QP` ``("daqp")``. All run the same loop: fixed depth 0.5 m in
+the interaction matrix, gain 1, modelled compute time τ = 0, the projected (exact) marker points as
+measurement. Written to DIR:
 
 * ``joints_<seq>_3pt_1000ms_<controller>.png`` and ``tool_pose_...``: trajectories at ΔT = 1 s;
 * ``error_vs_dt.png`` (max error after step 0: the tracking) and ``error_vs_dt_all_steps.png``
