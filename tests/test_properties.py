@@ -148,6 +148,47 @@ def test_every_baseline_gives_a_finite_step_inside_its_box(name: str, problem: d
     assert step.status in (StepStatus.OPTIMAL, StepStatus.SATURATED)
 
 
+@st.composite
+def extreme_problems(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, Bounds]:
+    """Finite problems at the ends of float range: Z from 1e-320 (subnormal) to 1e300 [px/rad], dU from
+    1e-300 to 1e300 [px], a box finite or infinite: the numbers overflow or underflow inside a solve."""
+    n = draw(st.integers(1, 7))
+    m = draw(st.integers(1, 6))
+    rng = np.random.default_rng(draw(st.integers(0, 2**31 - 1)))
+    Z = rng.uniform(-1.0, 1.0, size=(m, n)) * 10.0 ** draw(st.integers(-320, 300))
+    dU = rng.uniform(-1.0, 1.0, size=m) * 10.0 ** draw(st.integers(-300, 300))
+    v = draw(st.sampled_from([1e-3, 1.0, 1e300, math.inf]))
+    vel = draw(st.sampled_from([1e-3, 1.0, math.inf]))
+    bounds = Bounds(np.full(n, -v), np.full(n, v), velocity_lb=np.full(n, -vel), velocity_ub=np.full(n, vel))
+    return Z, dU, bounds
+
+
+@SETTINGS
+@given(problem=extreme_problems())
+def test_a_problem_that_overflows_float_range_still_ends_in_a_finite_step_that_says_so(problem: tuple) -> None:
+    """Finite arguments whose solve overflows (dU 1e300 px on a Z of 1e-8, say) or underflows: every
+    solver gives a finite step inside the box it promises, and a step that is not the solver's own
+    answer says so (status ``fallback``); no solver raises."""
+    from qpservo.solvers import Predictive
+
+    Z, dU, bounds = problem
+    velocity = Bounds(bounds.velocity_lb, bounds.velocity_ub)
+    native = [name for name in qp_backends() if not name.startswith("qpsolvers:")]  # those with a time limit
+    solvers = [QP(name) for name in native] + [Predictive(horizon=2)]
+    baselines = [PseudoInverse("scale"), PseudoInverse("clip"), PseudoInverse("clip", truncation=1e-6)]
+    for solver in [*solvers, *baselines, DampedLeastSquares(10.0)]:
+        # A budget, as a servo gives one: an iterative backend may otherwise run its full iteration
+        # limit on a badly scaled problem (ProxQP: 1.5 million inner iterations, seconds).
+        step = solver.solve(Z, dU, bounds, deadline=0.05)
+        assert isinstance(step.status, StepStatus)
+        assert np.isfinite(step.dq).all(), (solver.name, step.status, step.message)
+        assert step.fallback == (step.status in (StepStatus.FALLBACK, StepStatus.DEADLINE)), solver.name
+        box = bounds if solver in solvers or step.fallback else velocity
+        assert box.contains(step.dq, tol=0.0), (solver.name, step.status, step.message)
+        if step.fallback:
+            assert step.message, solver.name
+
+
 @SETTINGS
 @given(
     problem=problems(rows=False, terms=False),

@@ -354,3 +354,25 @@ def test_the_2016_step_is_finite_and_inside_the_velocity_box(
     step = PseudoInverse(saturation, truncation=1e-6).solve(Z, dU, box)  # type: ignore[arg-type]
     assert np.isfinite(step.dq).all()
     assert np.all(np.abs(step.dq) <= half + 1e-15)
+
+
+@pytest.mark.parametrize(
+    ("solver", "Z", "dU", "why"),
+    [
+        (PseudoInverse("clip"), np.array([[1e-300, 2e-300]]), np.array([1e300]), "not finite"),
+        (PseudoInverse("scale"), np.array([[1e-10]]), np.array([1e300]), "not finite"),
+        (PseudoInverse("none"), np.array([[1e-10]]), np.array([1e300]), "not finite"),
+        (PseudoInverse("clip", truncation=1e-6), np.eye(3) * 1e300, np.ones(3), "LinAlgError"),
+    ],
+)
+def test_a_least_norm_step_beyond_float_range_falls_back_to_the_box_point_nearest_zero(
+    solver: PseudoInverse, Z: np.ndarray, dU: np.ndarray, why: str
+) -> None:
+    """Finite arguments whose least-norm step overflows (or whose Z Zᵀ does): the step is the box
+    point nearest zero, status ``fallback``, never NaN or inf."""
+    n = Z.shape[1]
+    bounds = Bounds(np.full(n, -1.0), np.full(n, 1.0))
+    step = solver.solve(Z, dU, bounds)
+    assert step.status is StepStatus.FALLBACK and step.fallback
+    assert why in step.message
+    np.testing.assert_array_equal(step.dq, np.zeros(n))

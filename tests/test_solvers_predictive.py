@@ -122,7 +122,7 @@ def test_a_horizon_of_one_is_the_one_step_qp(seed: int) -> None:
     np.testing.assert_allclose(ctx.Z @ mpc.dq, ctx.Z @ one.dq, atol=1e-4)
 
 
-@pytest.mark.parametrize("horizon", [0, -3, 2.5, True, "10", None])
+@pytest.mark.parametrize("horizon", [0, -3, 2.5, True, "10", None, 1001, 10**400])
 def test_a_horizon_must_be_a_whole_number_of_periods(horizon) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(RangeError, match="horizon"):
         Predictive(horizon)

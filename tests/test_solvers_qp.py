@@ -741,3 +741,25 @@ def test_the_box_check_of_every_answer_matches_numpy(joints: list[tuple[float, f
         return
     assert out == max(float((lb - x).max()), float((x - ub).max()))
     assert size == float(np.abs(x).max())
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize(
+    ("Z", "dU", "box"),
+    [
+        (np.zeros((1, 1)), np.array([1e300]), 1.0),  # the task's numbers overflow: once NaN, "optimal"
+        (np.array([[1e-8]]), np.array([1e300]), np.inf),  # the optimum itself is beyond float range
+        (np.full((2, 3), 1e200), np.ones(2), 1.0),  # ‖Z‖² overflows
+    ],
+)
+def test_a_problem_beyond_float_range_ends_in_the_safe_step_and_says_so(
+    backend: str, Z: np.ndarray, dU: np.ndarray, box: float
+) -> None:
+    n = Z.shape[1]
+    bounds = Bounds(np.full(n, -box), np.full(n, box))
+    step = QP(backend).solve(Z, dU, bounds)
+    assert step.status is StepStatus.FALLBACK and step.fallback
+    assert "float range" in step.message
+    assert np.isfinite(step.dq).all() and bounds.contains(step.dq, tol=0.0)
+    with pytest.raises(SolverError, match="float range"):
+        QP(backend, strict=True).solve(Z, dU, bounds)

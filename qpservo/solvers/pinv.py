@@ -20,6 +20,7 @@ purpose, and a run counts what they break.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Sequence
@@ -33,6 +34,8 @@ from ..errors import RangeError
 from .base import CheckedSolver, Step, StepStatus, count_active, finish_step, safe_step
 from .linalg import ridge, spd_solve
 from .problem import LinearInequality, QuadraticTerm
+
+log = logging.getLogger(__name__)
 
 __all__ = ["DampedLeastSquares", "PseudoInverse", "fallback_step", "least_norm_step", "saturate", "truncated_step"]
 
@@ -216,10 +219,16 @@ class _SaturatedLeastSquares(CheckedSolver):
     ) -> Step:
         """``solve`` without the argument checks; rows and terms are ignored (see the module docs)."""
         t0 = time.perf_counter()
-        if self.truncation is None:
-            dq, residual = _least_norm(Z, dU, self.damping)
-        else:
-            dq, residual = truncated_step(Z, dU, self.truncation), None
+        try:
+            if self.truncation is None:
+                dq, residual = _least_norm(Z, dU, self.damping)
+            else:
+                dq, residual = truncated_step(Z, dU, self.truncation), None
+        except (np.linalg.LinAlgError, ValueError, FloatingPointError) as exc:
+            return _unsolvable(Z, dU, bounds, t0, f"the least-norm step failed ({type(exc).__name__}: {exc})")
+        if not math.isfinite(dq.dot(dq)) and not np.isfinite(dq).all():
+            why = "the least-norm step is not finite (the problem overflows float range)"
+            return _unsolvable(Z, dU, bounds, t0, why)
         if self.acceleration:
             lb, ub, _ = intersect(
                 bounds.acceleration_lb, bounds.acceleration_ub, bounds.velocity_lb, bounds.velocity_ub
@@ -247,8 +256,14 @@ class _SaturatedLeastSquares(CheckedSolver):
         """Nothing to forget: these steps have no state."""
 
 
+def _unsolvable(Z: FloatArray, dU: FloatArray, bounds: Bounds, t0: float, why: str) -> Step:
+    """A baseline's step when its least-norm step cannot be computed: the box point nearest zero."""
+    log.warning("%s; falling back to the box point nearest zero", why)
+    return finish_step(Z, dU, bounds, safe_step(bounds), StepStatus.FALLBACK, t0, fallback=True, message=why)
+
+
 def _check_saturation(saturation: str) -> Saturation:
-    if saturation not in _SATURATIONS:
+    if not isinstance(saturation, str) or saturation not in _SATURATIONS:
         raise RangeError(f"saturation: expected one of {_SATURATIONS}, got {saturation!r}")
     return saturation  # type: ignore[return-value]
 

@@ -42,7 +42,15 @@ from .pinv import fallback_step
 from .problem import LinearInequality, QPProblem, QuadraticTerm, slack_upper_bounds
 from .qp import QP
 
-__all__ = ["DEFAULT_DECAY", "DEFAULT_HORIZON", "DEFAULT_MOVES", "Predictive", "check_horizon", "check_moves"]
+__all__ = [
+    "DEFAULT_DECAY",
+    "DEFAULT_HORIZON",
+    "DEFAULT_MOVES",
+    "MAX_HORIZON",
+    "Predictive",
+    "check_horizon",
+    "check_moves",
+]
 
 log = logging.getLogger(__name__)
 
@@ -71,8 +79,12 @@ def _no_rows(total: int) -> tuple[FloatArray, FloatArray]:
     return G, h
 
 
+MAX_HORIZON = 1000
+"""The longest horizon [periods]: the condensed problem's stage matrices grow as its square."""
+
+
 def check_horizon(horizon: object) -> int:
-    """A horizon: a whole number of periods >= 1 (an int; not a bool or a float).
+    """A horizon: a whole number of periods in ``[1, MAX_HORIZON]`` (an int; not a bool or a float).
 
     Parameters
     ----------
@@ -87,13 +99,13 @@ def check_horizon(horizon: object) -> int:
     Raises
     ------
     RangeError
-        If ``horizon`` is not an integer (a bool, a float) or is < 1.
+        If ``horizon`` is not an integer (a bool, a float), is < 1 or is above `MAX_HORIZON`.
     """
     if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)):
         raise RangeError(f"horizon: expected a whole number of periods >= 1, got {horizon!r}")
     h = int(horizon)
-    if h < 1:
-        raise RangeError(f"horizon: expected a whole number of periods >= 1, got {h}")
+    if not 1 <= h <= MAX_HORIZON:
+        raise RangeError(f"horizon: expected a whole number of periods in [1, {MAX_HORIZON}], got {h}")
     return h
 
 
@@ -176,7 +188,7 @@ class Predictive(CheckedSolver):
     Parameters
     ----------
     horizon
-        N, the number of planned periods, a whole number >= 1 (1: the one-step QP).
+        N, the number of planned periods, a whole number in ``[1, MAX_HORIZON]`` (1: the one-step QP).
     backend
         The QP backend: ``"daqp"``, ``"proxqp"``, ``"osqp"``, a qpsolvers name or a `QPBackend`.
     decay
@@ -364,6 +376,9 @@ class Predictive(CheckedSolver):
         self._last = x
         p = context.v_prev * (context.dt - context.tau)
         dq = np.minimum(np.maximum(x[:n] + p, bounds.lb), bounds.ub)
+        if not math.isfinite(dq.dot(dq)) and not np.isfinite(dq).all():  # x + p past float range
+            why = "the planned step is not finite (the problem overflows float range)"
+            return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
         slack = max(float(x[problem.n :].max()), 0.0) if problem.nx > problem.n else 0.0
         return finish_step(Z, dU, bounds, dq, StepStatus.OPTIMAL, t0, iterations=int(iterations), slack=slack)
 

@@ -125,6 +125,8 @@ def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
     if x.shape[0] != p.lb.shape[0]:
         return f"an answer of {x.shape[0]} variables for {p.lb.shape[0]}", 0.0
     out, size = _box_excess(x, p.lb, p.ub)
+    if size == math.inf:  # NaN or inf: the problem's numbers overflow float range (dU ~1e300, say)
+        return "the answer is not finite (the problem overflows float range)", math.inf
     if out > BOX_TOL and out > BOX_TOL * (1.0 + size):
         return f"the step leaves its box by {out:.3g} rad", out
     worst = _row_excess(p, x)
@@ -326,6 +328,10 @@ class QP(CheckedSolver):
         flat = Z.ravel()
         n = Z.shape[1]
         z_scale = float(flat.dot(flat)) / n
+        if not (z_scale < math.inf and float(dU.dot(dU)) < math.inf):
+            # ‖Z‖² or ‖dU‖² beyond float range: no backend can work on the problem's numbers.
+            why = "the problem overflows float range (‖Z‖² or ‖dU‖² is inf)"
+            return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, 0)
         scale = z_scale if z_scale > 1.0 else 1.0
         rho = self.regularization * scale
         if constraints:
@@ -472,10 +478,13 @@ class QP(CheckedSolver):
         """The step when the box optimum meets every row: the rows inactive, every slack zero."""
         n = Z.shape[1]
         x = inner.x
-        if x.shape[0] != n or _box_excess(x, bounds.lb, bounds.ub)[0] > BOX_TOL:
+        out, size = _box_excess(x, bounds.lb, bounds.ub) if x.shape[0] == n else (math.inf, 0.0)
+        if out > BOX_TOL or size == math.inf:
             self._ws = None
             self._last = None
-            why = "verification failed: the box optimum left its box"
+            why = "verification failed: the box optimum " + (
+                "is not finite (the problem overflows float range)" if size == math.inf else "left its box"
+            )
             return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, 0)
         slacks = 0
         for c in constraints:
