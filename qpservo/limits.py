@@ -241,6 +241,8 @@ def make_context(
     ShapeError, NonFiniteError, TimingError
         Naming the argument.
     """
+    if not callable(getattr(robot, "check_q", None)):
+        raise ShapeError(f"robot: expected a qpservo.Robot, got {type(robot).__name__}")
     motion_time(dt, tau)
     qa = robot.check_q(q).copy()
     n = robot.n
@@ -402,14 +404,42 @@ def braking_velocity(distance: float, accel: float, dt: float, span: float) -> f
     # Breakpoints v = mA: g(mA) = m A span + dt A m(m − 1)/2. The largest m with g(mA) <= distance:
     half = 0.5 * dt * A
     beta = A * span - half
-    m = math.floor((-beta + math.sqrt(beta * beta + 4.0 * half * distance)) / (2.0 * half))
-    m = max(m, 0)
-    while m > 0 and m * A * span + half * m * (m - 1) > distance:
-        m -= 1
-    while (m + 1) * A * span + half * (m + 1) * m <= distance:
-        m += 1
+    return _braking_bound(distance, accel, dt, span, A, half, beta)
+
+
+#: Beyond this many periods of braking the discrete sum is replaced by its integral (a safe bound).
+_BRAKING_PERIODS = 1e6
+
+
+def _braking_bound(d: float, a: float, dt: float, span: float, A: float, half: float, beta: float) -> float:
+    """`braking_velocity` for ``d > 0`` given ``A = a dt``, ``half = dt A / 2`` and ``beta = A span −
+    half``: the largest ``v`` with ``g(v) <= d``, or a lower bound of it (always safe).
+
+    The estimate of the breakpoint ``m`` is corrected by at most a few steps: rounding moves it by one
+    at most. Where the stop would take more than `_BRAKING_PERIODS` periods (an absurd speed, a joint
+    far outside its limits) the bound solves ``v span + v²/(2a) = d`` instead: the integral is above
+    the discrete sum, so that ``v`` can stop in time too, and it costs no loop."""
+    if half <= 0.0:  # no deceleration to count on (a dt or a_max so small it underflows): stand still
+        return 0.0
+    x = (math.sqrt(beta * beta + 4.0 * half * d) - beta) / (2.0 * half)
+    if not x < _BRAKING_PERIODS:  # also NaN or inf
+        v = a * (math.sqrt(span * span + 2.0 * d / a) - span)
+        return v if math.isfinite(v) else 0.0
+    m = max(math.floor(x), 0)
+    for _ in range(4):
+        if m > 0 and m * A * span + half * m * (m - 1) > d:
+            m -= 1
+        else:
+            break
+    else:
+        m = 0  # not settled: the first segment's bound, min(d / span, A), is safe whatever m is
+    for _ in range(4):
+        if (m + 1) * A * span + half * (m + 1) * m <= d:
+            m += 1
+        else:
+            break  # (stopping early only lowers the bound: a segment below its breakpoint is safe)
     # On [mA, (m + 1)A]: g(v) = v (span + m dt) − dt A m (m + 1)/2.
-    v = (distance + half * m * (m + 1)) / (span + m * dt)
+    v = (d + half * m * (m + 1)) / (span + m * dt)
     return min(v, (m + 1) * A)
 
 
@@ -581,13 +611,21 @@ class PositionLimit(Limit):
                     continue
                 if d <= 0.0:
                     v = 0.0
-                else:
-                    m = max(floor((sqrt(beta * beta + 4.0 * half * d) - beta) / (2.0 * half)), 0)
-                    while m > 0 and m * A * span + half * m * (m - 1) > d:
+                elif half > 0.0 and (x := (sqrt(beta * beta + 4.0 * half * d) - beta) / (2.0 * half)) < 8.0:
+                    # The common case, inlined: a stop within a few periods (rounding moves m by one).
+                    m = max(floor(x), 0)
+                    if m > 0 and m * A * span + half * m * (m - 1) > d:
                         m -= 1
-                    while (m + 1) * A * span + half * (m + 1) * m <= d:
+                    elif (m + 1) * A * span + half * (m + 1) * m <= d:
                         m += 1
-                    v = min((d + half * m * (m + 1)) / (span + m * dt), (m + 1) * A)
+                    if (m > 0 and m * A * span + half * m * (m - 1) > d) or (
+                        (m + 1) * A * span + half * (m + 1) * m <= d
+                    ):
+                        v = _braking_bound(d, a, dt, span, A, half, beta)  # not settled by one step
+                    else:
+                        v = min((d + half * m * (m + 1)) / (span + m * dt), (m + 1) * A)
+                else:  # a long stop, an underflowing deceleration, or numbers past float range
+                    v = _braking_bound(d, a, dt, span, A, half, beta)
                 if side > 0:
                     hi[i] = min(d, v * span)
                 else:

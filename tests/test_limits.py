@@ -694,3 +694,50 @@ def test_a_braking_limit_whose_deceleration_changes_recomputes_its_bounds() -> N
     again, new = fov.compute(fctx).rows, FieldOfView(braking=True, deceleration=0.5).compute(fctx).rows
     assert again is not None and new is not None
     np.testing.assert_array_equal(again.G, new.G)
+
+
+def _stopping_distance_closed(v: float, accel: float, dt: float, span: float) -> float:
+    """`stopping_distance` in closed form, ``v span + dt Σ_j max(v − jA, 0)``, in 60-digit decimals
+    (no loop over the periods, and no overflow however many there are)."""
+    from decimal import Decimal, localcontext
+
+    with localcontext() as c:
+        c.prec = 60
+        V, S, T = Decimal(v), Decimal(span), Decimal(dt)
+        A = Decimal(accel) * T
+        k = int(V / A)  # the periods with a positive velocity left
+        return float(V * S + T * (k * V - A * k * (k + 1) / 2))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    exp_d=st.floats(-300.0, 300.0),
+    exp_a=st.floats(-200.0, 200.0),
+    dt=st.floats(1e-9, 1e6),
+    ratio=st.floats(0.0, 0.999),
+)
+def test_braking_velocity_is_safe_at_the_ends_of_float_range(
+    exp_d: float, exp_a: float, dt: float, ratio: float
+) -> None:
+    """Far from the limit, with a deceleration that underflows or a stop over more periods than a loop
+    could count: a finite bound at once (no endless correction loop), from which the joint still stops."""
+    distance, accel, span = 10.0**exp_d, 10.0**exp_a, dt * (1.0 - ratio)
+    v = braking_velocity(distance, accel, dt, span)
+    assert math.isfinite(v) and v >= 0.0
+    if v > 0.0 and math.isfinite(accel * dt * v):
+        assert _stopping_distance_closed(v, accel, dt, span) <= distance * (1.0 + 1e-6)
+
+
+def test_braking_with_a_joint_far_outside_its_limits_at_an_absurd_speed_ends() -> None:
+    """A joint 1e100 rad outside its limits moving at 1e100 rad/s: the braking box comes at once and
+    still lets the joint come back (the estimate of the braking periods was stepped by one, forever)."""
+    from qpservo import QP, ImageServo
+
+    servo = ImageServo(
+        ROBOT, CAMERA, QP("daqp"), target=[[500.0, 380.0]], limits=(VelocityLimit(), PositionLimit(braking=True))
+    )
+    q = np.full(N, 1e100)
+    out = servo.brake(q, dt=0.01, v_prev=np.full(N, 1e100))
+    assert np.isfinite(out.bounds.lb).all() and np.isfinite(out.bounds.ub).all()
+    assert (out.bounds.ub <= 0.0).all()  # never further out
+    assert np.isfinite(out.step.dq).all()
