@@ -56,6 +56,10 @@ def as_finite_float(value: float, name: str, *, units: str = "") -> float:
         out = float(value)
     except (TypeError, ValueError) as exc:
         raise ShapeError(f"{name}: expected a number{' in ' + units if units else ''}, got {value!r}") from exc
+    except OverflowError as exc:  # an int beyond float range (10**400)
+        raise NonFiniteError(
+            f"{name}: expected a finite number{' in ' + units if units else ''}, got one beyond float range"
+        ) from exc
     if not np.isfinite(out):
         raise NonFiniteError(f"{name}: expected a finite number{' in ' + units if units else ''}, got {out}")
     return out

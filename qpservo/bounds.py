@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array
 from .errors import BoundsError, TimingError
 
-__all__ = ["RELAX_TOL", "Bounds", "intersect", "joint_step_bounds", "motion_time"]
+__all__ = ["MIN_SPAN", "RELAX_TOL", "Bounds", "intersect", "joint_step_bounds", "motion_time"]
 
 _FIELDS = ("lb", "ub", "velocity_lb", "velocity_ub", "acceleration_lb", "acceleration_ub", "previous")
 RELAX_TOL = 1e-12
@@ -184,8 +184,9 @@ class Bounds:
         bool
             ``lb − tol <= dq <= ub + tol`` for every joint (NaN is never inside).
         """
-        x = np.asarray(dq, dtype=float)
-        return bool(((x >= self.lb - tol) & (x <= self.ub + tol)).all())
+        x = as_float_array(dq, "dq", (self.n,), units="[rad]", finite=False)
+        t = as_finite_float(tol, "tol", units="rad")
+        return bool(((x >= self.lb - t) & (x <= self.ub + t)).all())
 
     def clip(self, dq: ArrayLike) -> FloatArray:
         """A step clipped into the box.
@@ -201,7 +202,7 @@ class Bounds:
             ``(n,)`` the step clipped into ``[lb, ub]`` [rad]: with ``dq = 0``, the point of the box
             nearest zero (the hardest braking the box allows).
         """
-        x = np.asarray(dq, dtype=float)
+        x = as_float_array(dq, "dq", (self.n,), units="[rad]", finite=False)
         x = np.where(np.isfinite(x), x, 0.0)
         return np.minimum(np.maximum(x, self.lb), self.ub)
 
@@ -243,6 +244,11 @@ def intersect(
     return new_lb, new_ub, (reported if True in reported.tolist() else None)
 
 
+MIN_SPAN = 1e-9
+"""The least time left for motion in a period, ``dt − tau`` [s]: below it a step's velocity,
+``dq / (dt − tau)``, and the acceleration box, ``a_max dt (dt − tau)``, leave float range."""
+
+
 def motion_time(dt: float, tau: float = 0.0) -> float:
     """The time left for motion in one period, checked.
 
@@ -251,7 +257,7 @@ def motion_time(dt: float, tau: float = 0.0) -> float:
     dt
         Control period [s], > 0.
     tau
-        Compute time [s], ``0 <= tau < dt``.
+        Compute time [s], ``0 <= tau < dt``, with at least `MIN_SPAN` (1 ns) left for motion.
 
     Returns
     -------
@@ -261,9 +267,9 @@ def motion_time(dt: float, tau: float = 0.0) -> float:
     Raises
     ------
     TimingError
-        If ``dt <= 0``, ``tau < 0`` or ``dt <= tau`` (or either is not a finite number).
+        If ``dt <= 0``, ``tau < 0`` or ``dt − tau < MIN_SPAN`` (or either is not a finite number).
     """
-    if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf:
+    if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf and dt - tau >= MIN_SPAN:
         return dt - tau
     d = as_finite_float(dt, "dt", units="s")
     t = as_finite_float(tau, "tau", units="s")
@@ -273,6 +279,11 @@ def motion_time(dt: float, tau: float = 0.0) -> float:
         raise TimingError(f"tau: expected a compute time >= 0 s, got {t}")
     if d <= t:
         raise TimingError(f"dt, tau: expected dt > tau (time left for motion), got dt = {d} s <= tau = {t} s")
+    if d - t < MIN_SPAN:
+        raise TimingError(
+            f"dt, tau: expected at least {MIN_SPAN:g} s left for motion (dt − tau), got {d - t:.3g} s "
+            f"(dt = {d} s, tau = {t} s)"
+        )
     return d - t
 
 

@@ -26,7 +26,10 @@ def _real(value: Any, name: str, units: str) -> float:
     """A real, finite number (not a string, not a bool), or a named error."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, Real):
         raise ShapeError(f"{name}: expected a number [{units}], got {value!r}")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:  # an int beyond float range
+        out = math.inf
     if not math.isfinite(out):
         raise NonFiniteError(f"{name}: expected a finite number [{units}], got {out}")
     return out
@@ -36,7 +39,10 @@ def _pixels_count(value: Any, name: str) -> int:
     """A whole number of pixels > 0 (an int, not a bool, not a string), or a named error."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (Integral, Real)):
         raise ShapeError(f"{name}: expected a positive whole number of pixels, got {value!r}")
-    f = float(value)
+    try:
+        f = float(value)
+    except OverflowError:  # an int beyond float range
+        f = math.inf
     if not math.isfinite(f) or f != int(f) or f <= 0:
         raise RangeError(f"{name}: expected a positive whole number of pixels, got {value!r}")
     return int(f)
@@ -218,7 +224,7 @@ class Camera:
         margin
             Distance from the image border [px].
         min_depth
-            Smallest depth that counts as in front [m].
+            Smallest depth that counts as in front [m], >= 0.
 
         Returns
         -------
@@ -226,8 +232,11 @@ class Camera:
             ``(N,)`` true where the point is in front of the camera and projects inside the image.
         """
         p = as_float_array(points, "points", (None, 3), units="[m]")
+        least = as_finite_float(min_depth, "min_depth", units="m")
+        if least < 0.0:
+            raise RangeError(f"min_depth: expected a depth >= 0 m (in front of the camera), got {least}")
         z = p[:, 2]
-        front = z > min_depth
+        front = z > least
         safe_z = np.where(front, z, 1.0)
         uv = np.column_stack((self.cx + self.fx * p[:, 0] / safe_z, self.cy + self.fy * p[:, 1] / safe_z))
         return front & self.in_image(uv, margin=margin)
@@ -253,7 +262,10 @@ class Camera:
         """
         uv = as_float_array(pixels, "pixels", (None, 2), units="[px]")
         n = uv.shape[0]
-        z = np.asarray(depths, dtype=np.float64)
+        try:
+            z = np.asarray(depths, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"depths: expected a number or shape ({n},) [m], got {depths!r}") from exc
         if z.ndim == 0:
             z = np.full(n, float(z))
         elif z.shape != (n,):

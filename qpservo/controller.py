@@ -18,14 +18,15 @@ from typing import Any, Literal, NamedTuple, cast
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_float_array, matrix_fast, positive_float, vector_fast
-from .bounds import Bounds, motion_time
+from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, positive_float, vector_fast
+from .bounds import MIN_SPAN, Bounds, motion_time
 from .camera import Camera, point_interaction
 from .errors import DepthError, NonFiniteError, RangeError, ShapeError
 from .estimation import DepthEstimator, TargetMotionEstimate
 from .limits import Limit, PositionLimit, StepContext, VelocityLimit, bounds_from_limits, check_braking
 from .robot import Robot
 from .solvers.base import Step, StepSolver, StepStatus, check_deadline, count_active
+from .solvers.guard import guard, is_builtin
 from .solvers.problem import LinearInequality, QuadraticTerm, check_constraints, check_terms
 from .task import Depth, Interaction, check_depth, check_interaction, task_matrix
 from .terms import Term
@@ -179,7 +180,7 @@ class ImageServo:
                     f'target_depth: interaction="{self.interaction}" needs the target\'s depths [m] (a number or (N,))'
                 )
             zt = (
-                np.broadcast_to(np.asarray(target_depth, dtype=float), (self._n,))
+                np.full(self._n, as_finite_float(target_depth, "target_depth", units="m"))  # type: ignore[arg-type]
                 if np.ndim(target_depth) == 0
                 else (as_float_array(target_depth, "target_depth", (self._n,), units="[m]"))
             )
@@ -228,6 +229,12 @@ class ImageServo:
                 return plain(Z, dU, bounds, constraints=constraints, terms=terms, deadline=deadline)
 
             self._solve = _solve
+        if not is_builtin(solver):
+            # A solver of the user's: whatever it returns or raises, the period ends in a safe step.
+            name = str(getattr(solver, "name", type(solver).__name__))
+            self._solve = guard(self._solve, name, self.robot.n)
+            if self._period is not None:
+                self._period = guard(self._period, name, self.robot.n, period=True)
 
     @property
     def n_points(self) -> int:
@@ -324,7 +331,7 @@ class ImageServo:
             Naming the argument that is wrong.
         """
         t0 = time.perf_counter()
-        if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf:
+        if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf and dt - tau >= MIN_SPAN:
             span = dt - tau
         else:
             span = motion_time(dt, tau)
@@ -397,8 +404,8 @@ class ImageServo:
                 raise DepthError(f"depths: expected finite depths > 0 m, got {z.tolist()}")
             if keep.all():
                 raise NonFiniteError(
-                    "pixels, depths: the image Jacobian or error overflows float range; "
-                    f"pixels {uv.tolist()} [px] and depths {z.tolist()} [m] are too large or too small"
+                    "pixels, depths, gain: the image Jacobian or error overflows float range; "
+                    f"pixels {uv.tolist()} [px], depths {z.tolist()} [m] or gain {self.gain} are too large or too small"
                 )
             uv, z, target, ff, Z, dU = self._subset(keep, uv, z, ff, J)
         ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self.camera, target, ff)

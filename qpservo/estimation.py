@@ -30,7 +30,14 @@ from numpy.typing import ArrayLike
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
 from .errors import NonFiniteError, RangeError
 
-__all__ = ["ConstantVelocityKalman", "DepthEstimator", "FiniteDifference", "TargetMotionEstimate", "unexplained_motion"]
+__all__ = [
+    "MAX_NOISE",
+    "ConstantVelocityKalman",
+    "DepthEstimator",
+    "FiniteDifference",
+    "TargetMotionEstimate",
+    "unexplained_motion",
+]
 
 
 @runtime_checkable
@@ -63,6 +70,9 @@ class TargetMotionEstimate(Protocol):
         """Forget everything (between runs)."""
         ...
 
+
+MAX_NOISE = 1e100
+"""The largest noise a filter accepts [px, 1/m]: its square must stay within float range."""
 
 _GATE = 16.0  # χ² with 2 degrees of freedom: beyond 4σ an innovation is a change of the target's motion
 
@@ -189,9 +199,9 @@ class ConstantVelocityKalman:
     Parameters
     ----------
     process_noise
-        Standard deviation of the target's image acceleration [px/period²], > 0.
+        Standard deviation of the target's image acceleration [px/period²], in (0, `MAX_NOISE`].
     measurement_noise
-        Standard deviation of a pixel measurement [px], > 0.
+        Standard deviation of a pixel measurement [px], in (0, `MAX_NOISE`].
     jump
         An innovation larger than this [px] restarts the filter (a jump, an outlier); > 0. The first
         update after a start is not gated: it is what sets the velocity.
@@ -203,6 +213,9 @@ class ConstantVelocityKalman:
             measurement_noise, "measurement_noise", what="a standard deviation", units="px"
         )
         self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
+        for name, value in (("process_noise", self.process_noise), ("measurement_noise", self.measurement_noise)):
+            if value > MAX_NOISE:
+                raise RangeError(f"{name}: expected a standard deviation of at most {MAX_NOISE:g} px, got {value}")
         q = self.process_noise**2
         self._Q = (0.25 * q, 0.5 * q, q)  # the white-acceleration process noise, [[¼, ½], [½, 1]] q²
         self._R = self.measurement_noise**2
@@ -324,11 +337,11 @@ class DepthEstimator:
     initial
         Start depth [m], > 0 (a number, or one per point).
     depth_noise
-        Random walk of ``θ`` per period [1/m], >= 0.
+        Random walk of ``θ`` per period [1/m], in [0, `MAX_NOISE`].
     motion_noise
-        Random walk of the target's image velocity per period [px], > 0.
+        Random walk of the target's image velocity per period [px], in (0, `MAX_NOISE`].
     measurement_noise
-        Pixel noise [px], > 0.
+        Pixel noise [px], in (0, `MAX_NOISE`].
     min_depth, max_depth
         The estimates are kept within these [m].
     """
@@ -354,6 +367,13 @@ class DepthEstimator:
         self.measurement_noise = positive_float(
             measurement_noise, "measurement_noise", what="a standard deviation", units="px"
         )
+        for name, value in (
+            ("depth_noise", self.depth_noise),
+            ("motion_noise", self.motion_noise),
+            ("measurement_noise", self.measurement_noise),
+        ):
+            if value > MAX_NOISE:
+                raise RangeError(f"{name}: expected a standard deviation of at most {MAX_NOISE:g}, got {value}")
         self.jump_variance = 1e4  # [px²]: the target's motion after a surprise is unknown (±100 px/period)
         self.min_depth = positive_float(min_depth, "min_depth", what="a depth", units="m")
         self.max_depth = positive_float(max_depth, "max_depth", what="a depth", units="m")

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_float_array, vector_fast
+from ._validation import FloatArray, as_finite_float, as_float_array, vector_fast
 from .errors import JointLimitError, MissingFileError, ModelError, NonFiniteError, RangeError, ShapeError
 
 __all__ = ["JointLimits", "Robot"]
@@ -92,6 +92,14 @@ def _huge_to_inf(a: FloatArray) -> FloatArray:
     out[out >= 1e300] = math.inf
     out[out <= -1e300] = -math.inf
     return out
+
+
+def _tolerance(tol: float) -> float:
+    """A widening of the position limits [rad]: a finite number >= 0."""
+    t = as_finite_float(tol, "tol", units="rad")
+    if t < 0.0:
+        raise RangeError(f"tol: expected a widening of the limits >= 0 rad, got {t}")
+    return t
 
 
 class Robot:
@@ -379,7 +387,7 @@ class Robot:
         q
             ``(nq,)`` configuration [rad].
         tol
-            Widening of the limits [rad].
+            Widening of the limits [rad], >= 0.
 
         Returns
         -------
@@ -387,7 +395,8 @@ class Robot:
             True if every coordinate is within ``[q_min − tol, q_max + tol]``.
         """
         qa = self.check_q(q)
-        return bool(((qa >= self.q_min - tol) & (qa <= self.q_max + tol)).all())
+        t = _tolerance(tol)
+        return bool(((qa >= self.q_min - t) & (qa <= self.q_max + t)).all())
 
     def check_within_limits(self, q: ArrayLike, *, name: str = "q", tol: float = 0.0) -> FloatArray:
         """A configuration, checked to lie within the position limits.
@@ -399,7 +408,7 @@ class Robot:
         name
             The argument's name for messages.
         tol
-            Widening of the limits [rad].
+            Widening of the limits [rad], >= 0.
 
         Returns
         -------
@@ -412,7 +421,8 @@ class Robot:
             Naming the joints outside.
         """
         qa = self.check_q(q, name=name)
-        out = np.flatnonzero((qa < self.q_min - tol) | (qa > self.q_max + tol))
+        t = _tolerance(tol)
+        out = np.flatnonzero((qa < self.q_min - t) | (qa > self.q_max + t))
         if out.size:
             names = self._coordinate_names
             details = ", ".join(
@@ -455,10 +465,16 @@ class Robot:
         -------
         dq : ndarray
             ``(n,)`` the motion [rad]: ``integrate(q0, difference(q0, q1)) == q1``.
+
+        Raises
+        ------
+        ShapeError, NonFiniteError
+            Naming ``q0`` or ``q1`` if it is not a finite ``(nq,)`` configuration.
         """
+        a, b = self.check_q(q0, name="q0"), self.check_q(q1, name="q1")
         if self._simple:
-            return np.asarray(q1, dtype=float) - np.asarray(q0, dtype=float)
-        return np.array(pin.difference(self.model, self.check_q(q0, name="q0"), self.check_q(q1, name="q1")))
+            return b - a
+        return np.array(pin.difference(self.model, a, b))
 
     def frame_pose(self, q: ArrayLike, frame: str) -> FloatArray:
         """The pose of a named frame.

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
-from .bounds import motion_time
+from .bounds import MIN_SPAN, motion_time
 from .camera import Camera
 from .controller import DEFAULT_LIMITS, ImageServo, ServoStep
 from .errors import DepthError, RangeError, ShapeError, TimingError
@@ -216,7 +216,7 @@ def _loop(run: _Run, log: _Log) -> None:
             # least 1 ms until 10 steps are known (the first solves set workspaces up).
             least = _TAIL_FLOOR if len(recent_tails) >= 10 else 1e-3
             tau_est = so_far + max(1.5 * max(recent_tails, default=0.0), least)
-            if tau_est >= d:
+            if tau_est > d - MIN_SPAN:
                 log.status[k] = "overrun"
                 log.tau[k] = tau_est
                 log.q[k] = q

@@ -58,7 +58,7 @@ def check_interaction(interaction: str) -> Interaction:
     RangeError
         If it is none of `INTERACTIONS`.
     """
-    if interaction not in INTERACTIONS:
+    if not isinstance(interaction, str) or interaction not in INTERACTIONS:
         raise RangeError(f"interaction: expected one of {INTERACTIONS}, got {interaction!r}")
     return interaction  # type: ignore[return-value]
 

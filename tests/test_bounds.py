@@ -192,3 +192,28 @@ def test_bounds_accept_array_likes_and_store_read_only_float_arrays() -> None:
         b.lb = np.zeros(2)  # type: ignore[misc]
     np.testing.assert_array_equal(b.acceleration_lb, -np.inf)
     np.testing.assert_array_equal(b.previous, 0.0)
+
+
+def test_less_than_a_nanosecond_left_for_motion_is_refused() -> None:
+    from qpservo.bounds import MIN_SPAN
+
+    assert motion_time(MIN_SPAN) == MIN_SPAN
+    for dt, tau in ((5e-324, 0.0), (1e-10, 0.0), (0.01, 0.01 - 1e-12)):
+        with pytest.raises(TimingError, match="left for motion"):
+            motion_time(dt, tau)
+    with pytest.raises(NonFiniteError, match="dt"):
+        motion_time(10**400)  # an int beyond float range
+
+
+def test_contains_and_clip_name_a_step_of_the_wrong_length() -> None:
+    b = Bounds(-np.ones(7), np.ones(7))
+    for call in (b.contains, b.clip):
+        with pytest.raises(ShapeError, match=r"dq: expected shape \(7,\)"):
+            call(np.zeros(3))
+    with pytest.raises(ShapeError, match="tol"):
+        b.contains(np.zeros(7), tol=None)  # type: ignore[arg-type]
+
+
+def test_joint_step_bounds_names_a_robot_that_is_not_one() -> None:
+    with pytest.raises(ShapeError, match=r"robot: expected a qpservo\.Robot"):
+        joint_step_bounds(None, np.zeros(7), dt=0.01)

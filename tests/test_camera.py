@@ -203,3 +203,17 @@ def test_interaction_matrix_rejects_a_depth_count_that_does_not_match() -> None:
     cam = Camera.from_fov(50.0, 1024, 768)
     with pytest.raises(ShapeError, match=r"depths.*\(2,\)"):
         cam.interaction_matrix([[500.0, 400.0], [10.0, 20.0]], [0.5, 0.5, 0.5])
+
+
+def test_visible_and_interaction_matrix_name_their_bad_arguments() -> None:
+    cam = Camera(fx=800.0, fy=800.0, cx=512.0, cy=384.0, width=1024, height=768)
+    with pytest.raises(RangeError, match="min_depth"):
+        cam.visible([[0.0, 0.0, -0.5]], min_depth=-1.0)  # would call a point behind the camera visible
+    with pytest.raises(NonFiniteError, match="min_depth"):
+        cam.visible([[0.0, 0.0, 1.0]], min_depth=math.nan)
+    with pytest.raises(ShapeError, match="min_depth"):
+        cam.visible([[0.0, 0.0, 1.0]], min_depth=None)  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="depths"):
+        cam.interaction_matrix([[500.0, 380.0]], "abc")  # type: ignore[arg-type]
+    with pytest.raises(NonFiniteError, match="fx"):
+        Camera(fx=10**400, fy=800.0, cx=512.0, cy=384.0, width=1024, height=768)

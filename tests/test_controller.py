@@ -279,3 +279,18 @@ def test_a_still_target_shows_no_motion_to_the_feedforward_whatever_the_interact
         q = robot.integrate(q, step.step.dq)
     # A first-order model of a still scene: what is left is second order in the step (~1e-2 per period).
     assert largest < 1e-4
+
+
+def test_target_depth_gain_and_timing_are_named_when_wrong() -> None:
+    robot, camera = pa10(), pa10_camera()
+    px = np.array([[500.0, 380.0], [540.0, 380.0], [500.0, 420.0]])
+    with pytest.raises(ShapeError, match="target_depth"):
+        ImageServo(robot, camera, QP("daqp"), target=px, interaction="desired", target_depth="abc")
+    with pytest.raises(NonFiniteError, match="gain"):
+        ImageServo(robot, camera, QP("daqp"), target=px, gain=10**400)
+    huge = ImageServo(robot, camera, QP("daqp"), target=px + 5.0, gain=1e308)
+    with pytest.raises(NonFiniteError, match="gain"):  # the overflow names the gain too, not only the pixels
+        huge.step(np.array(robot.home), px, dt=0.01)
+    servo = ImageServo(robot, camera, QP("daqp"), target=px + 5.0)
+    with pytest.raises(TimingError, match="left for motion"):
+        servo.step(np.array(robot.home), px, dt=5e-324)

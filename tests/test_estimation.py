@@ -282,3 +282,19 @@ def test_a_point_lost_while_the_camera_closes_in_comes_back_at_its_depth() -> No
         s = new
     assert seen_at_return is not None
     assert abs(seen_at_return[2] - truth) / truth < 0.03
+
+
+@pytest.mark.parametrize(
+    ("make", "name"),
+    [
+        (lambda: ConstantVelocityKalman(process_noise=1e200), "process_noise"),
+        (lambda: ConstantVelocityKalman(measurement_noise=1e200), "measurement_noise"),
+        (lambda: DepthEstimator(depth_noise=1e200), "depth_noise"),
+        (lambda: DepthEstimator(motion_noise=1e200), "motion_noise"),
+        (lambda: DepthEstimator(measurement_noise=1e200), "measurement_noise"),
+        (lambda: ConstantVelocityKalman(process_noise=10**400), "process_noise"),
+    ],
+)
+def test_a_noise_whose_square_leaves_float_range_is_refused(make, name: str) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises((RangeError, NonFiniteError), match=name):
+        make()

@@ -264,3 +264,21 @@ def test_frame_pose_of_an_unknown_frame(robot: Robot) -> None:
 
 def test_repr_names_the_robot(robot: Robot) -> None:
     assert repr(robot) == "Robot('PA10', n=7, camera_frame='camera')"
+
+
+def test_difference_and_the_limit_checks_name_their_bad_arguments() -> None:
+    from qpservo.models import pa10
+
+    robot = pa10()
+    q = np.array(robot.home)
+    with pytest.raises(NonFiniteError, match="q1"):
+        robot.difference(q, np.full(7, np.nan))  # was NaN out, without a word
+    with pytest.raises(ShapeError, match="q1"):
+        robot.difference(q, np.zeros(3))
+    with pytest.raises(ShapeError, match="q0"):
+        robot.difference("abc", q)
+    for check in (robot.within_limits, robot.check_within_limits):
+        with pytest.raises(ShapeError, match="tol"):
+            check(q, tol=None)  # type: ignore[arg-type]
+        with pytest.raises(RangeError, match="tol"):
+            check(q, tol=-1.0)

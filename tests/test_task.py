@@ -179,3 +179,14 @@ def test_image_task_rejects_a_nan_depth(robot: Robot, camera: Camera) -> None:
     points_world = to_world(robot.camera_pose(q), MARKER_POINTS_CAMERA)
     with pytest.raises(NonFiniteError, match="depth"):
         image_task(robot, camera, q, points_world, depth=float("nan"))
+
+
+def test_an_interaction_choice_that_is_not_a_string_is_named() -> None:
+    import numpy as np
+
+    from qpservo.errors import RangeError
+    from qpservo.task import check_interaction
+
+    for bad in (np.array([]), np.array(["current"]), 1, None):
+        with pytest.raises(RangeError, match="interaction"):
+            check_interaction(bad)  # type: ignore[arg-type]

@@ -87,3 +87,9 @@ def test_servo_loop_on_the_aruco_marker() -> None:
     assert abs(sv["max_error_after_start_px"] - se["max_error_after_start_px"]) <= 1.0
     with pytest.raises(RangeError, match="marker"):
         VisionMeasurement(camera, marker="qr")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("shape", [(0, 5, 3), (0, 5), (5, 0)])
+def test_an_empty_image_is_named(shape: tuple[int, ...]) -> None:
+    with pytest.raises(ShapeError, match="non-empty"):
+        detect_aruco(np.zeros(shape, np.uint8))

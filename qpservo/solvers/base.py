@@ -137,6 +137,10 @@ class StepSolver(Protocol):
 
     ``solve`` checks its arguments and raises a named error on bad input; ``solve_trusted`` is the
     same without the checks, for callers (`qpservo.ImageServo`) that built the arguments themselves.
+    `qpservo.ImageServo` guards a solver that is not one of qpservo's own (`qpservo.solvers.guard`):
+    if it raises, returns something other than a finite ``(n,)`` float64 step, or misses its deadline,
+    the period takes the clipped least-norm step (status ``fallback`` or ``deadline``); a finite step
+    outside its bounds is clipped into them (status ``projected``).
     """
 
     name: str
@@ -329,6 +333,8 @@ def check_deadline(deadline: float | None) -> float | None:
     """
     if deadline is None:
         return None
+    if isinstance(deadline, (bool, np.bool_)) or not isinstance(deadline, (int, float, np.integer, np.floating)):
+        raise ShapeError(f"deadline: expected a time budget in s (a number) or None, got {deadline!r}")
     d = as_finite_float(deadline, "deadline", units="s") if deadline != math.inf else math.inf
     if not d > 0.0:
         raise RangeError(f"deadline: expected a time budget > 0 s (or None), got {d}")

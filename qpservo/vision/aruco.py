@@ -184,8 +184,11 @@ def detect_aruco(
         or image.dtype != np.uint8
         or image.ndim not in (2, 3)
         or (image.ndim == 3 and image.shape[2] != 3)
+        or 0 in image.shape
     ):
-        raise ShapeError(f"image: expected an (H, W, 3) or (H, W) uint8 array, got {getattr(image, 'shape', image)}")
+        raise ShapeError(
+            f"image: expected a non-empty (H, W, 3) or (H, W) uint8 array, got {getattr(image, 'shape', image)}"
+        )
     if marker_id is not None:
         marker_id = whole(marker_id, "marker_id", least=0)
     _dictionary(dictionary)
