@@ -281,6 +281,10 @@ def test_a_still_target_shows_no_motion_to_the_feedforward_whatever_the_interact
     assert largest < 1e-4
 
 
+# numpy reports the overflow it meets on the way (as a RuntimeWarning); the answer is what is tested.
+@pytest.mark.filterwarnings(
+    "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning"
+)
 def test_target_depth_gain_and_timing_are_named_when_wrong() -> None:
     robot, camera = pa10(), pa10_camera()
     px = np.array([[500.0, 380.0], [540.0, 380.0], [500.0, 420.0]])

@@ -163,6 +163,10 @@ def extreme_problems(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, Bounds]:
     return Z, dU, bounds
 
 
+# numpy reports the overflow it meets on the way (as a RuntimeWarning); the answer is what is tested.
+@pytest.mark.filterwarnings(
+    "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning"
+)
 @SETTINGS
 @given(problem=extreme_problems())
 def test_a_problem_that_overflows_float_range_still_ends_in_a_finite_step_that_says_so(problem: tuple) -> None:

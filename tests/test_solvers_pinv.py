@@ -356,6 +356,10 @@ def test_the_2016_step_is_finite_and_inside_the_velocity_box(
     assert np.all(np.abs(step.dq) <= half + 1e-15)
 
 
+# numpy reports the overflow it meets on the way (as a RuntimeWarning); the answer is what is tested.
+@pytest.mark.filterwarnings(
+    "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning"
+)
 @pytest.mark.parametrize(
     ("solver", "Z", "dU", "why"),
     [

@@ -743,6 +743,10 @@ def test_the_box_check_of_every_answer_matches_numpy(joints: list[tuple[float, f
     assert size == float(np.abs(x).max())
 
 
+# numpy reports the overflow it meets on the way (as a RuntimeWarning); the answer is what is tested.
+@pytest.mark.filterwarnings(
+    "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning"
+)
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize(
     ("Z", "dU", "box"),
