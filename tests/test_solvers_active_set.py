@@ -100,3 +100,37 @@ def test_rows_in_the_working_set_give_the_exact_optimum(soft: bool) -> None:
         assert try_working_set(p, solution.working_set) is not None
         checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("backend", ["daqp", "proxqp", "osqp"])
+@pytest.mark.parametrize("pid", [567, 1139, 2023, 7117, 7960])
+def test_the_polish_never_certifies_a_worse_point_than_quadprogs(backend: str, pid: int) -> None:
+    """Problems of the reliability campaign (seed 0) with hard and soft rows, where the polish once
+    returned a point 0.2 % to 27× worse than quadprog's (all of them feasible) as ``optimal``: it
+    compared the rows' bare multipliers with a tolerance in gradient units, and widened its tolerance
+    by a working set's non-stationary solve. Now a step that says it is the optimum is within
+    rounding of quadprog's; one that cannot be certified says so (a backend's projected answer, or
+    the safe step)."""
+    import logging
+
+    from benchmarks.fuzz_problems import reference, stated_objective
+    from benchmarks.fuzz_solvers import problem_of
+    from qpservo import QP, StepStatus
+    from qpservo.solvers import regularization_weight
+
+    logging.getLogger("qpservo").setLevel(logging.ERROR)
+    p, _ = problem_of(0, pid)
+    solver = QP(backend)
+    step = solver.solve(p.Z, p.dU, p.bounds, constraints=p.constraints, terms=p.terms)
+    rho = regularization_weight(p.Z, solver.regularization)
+    ref = reference(p, rho)
+    assert ref.feasible and ref.dq is not None
+    half = 0.5 * float(p.dU @ p.dU)
+    gap = (stated_objective(p, rho, step.dq) - ref.objective) / max(half, abs(ref.objective))
+    assert p.bounds.contains(step.dq, tol=0.0)
+    if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED):
+        assert gap < 1e-6, (step.status, step.message)
+    elif step.status is StepStatus.PROJECTED:
+        assert gap < 1e-4, step.message  # the backend's own accuracy, unverified and said so
+    else:
+        assert step.fallback and step.message

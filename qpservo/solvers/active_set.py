@@ -627,7 +627,7 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
         xs = [min(max(v, lo[i]), hi[i]) if not state[i] else v for i, v in enumerate(tl)]
         xa = np.array(xs)
         _, g = _gradient(p, xa)
-        mtol, _ = _tolerances(p, xs)
+        mtol, stol = _tolerances(p, xs)
         lam_wrong, lam_row = mtol, -1
         if rows:
             assert G is not None
@@ -635,11 +635,20 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
             GR = G[rows]
             lam = np.asarray(np.linalg.lstsq(GR[:, free].T, -g[free], rcond=None)[0], dtype=np.float64)
             g = g + GR.T @ lam
-            for k, v in enumerate(lam.tolist()):
+            # A row's multiplier times its row's norm is a gradient component: compared with the
+            # bounds' multipliers and their tolerance in the same units (a bare multiplier of a row
+            # of norm 1e3 within mtol was taken for noise, and a wrong-signed row kept).
+            scaled = lam * np.sqrt((GR * GR).sum(axis=1))
+            for k, v in enumerate(scaled.tolist()):
                 if -v > lam_wrong:
                     lam_wrong, lam_row = -v, rows[k]
         gl = g.tolist()
         noise = max((abs(gl[i]) for i in range(nx) if not state[i]), default=0.0)
+        if noise > stol:
+            # The working set's solve is not stationary on its free variables (an ill-conditioned or
+            # inconsistent set of rows): its multipliers mean nothing, and a tolerance widened by that
+            # residual would pass a point that is not the optimum. No certificate: give up.
+            return None
         mtol = max(mtol, 4.0 * noise)
         worst, wrong = -1, mtol
         for i in range(nx):
