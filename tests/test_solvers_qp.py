@@ -767,3 +767,35 @@ def test_a_problem_beyond_float_range_ends_in_the_safe_step_and_says_so(
     assert np.isfinite(step.dq).all() and bounds.contains(step.dq, tol=0.0)
     with pytest.raises(SolverError, match="float range"):
         QP(backend, strict=True).solve(Z, dU, bounds)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    exponent=st.floats(0.0, 9.0),
+    rows=st.sampled_from([2, 6]),
+    backend=st.sampled_from(DIRECT_BACKENDS),
+)
+def test_the_steps_objective_is_the_task_error_of_its_dq_at_any_scale(
+    seed: int, exponent: float, rows: int, backend: str
+) -> None:
+    """``Step.objective`` is ``½‖Z dq − dU‖²`` of the step taken, also for a Jacobian of 1e9 px/rad
+    (the dual formula ``½ρ²‖y‖²`` was off by 1.5 % there; a rounding past the box was not re-evaluated)."""
+    rng = np.random.default_rng(seed)
+    Z = rng.normal(size=(rows, 7)) * 10.0**exponent
+    dU = rng.normal(size=rows) * 10.0 ** rng.uniform(-2.0, 4.0)
+    box = 10.0 ** rng.uniform(-4.0, -1.0, size=7)
+    step = QP(backend).solve(Z, dU, Bounds(-box, box))
+    r = Z @ step.dq - dU
+    task = 0.5 * float(r @ r)
+    assert step.objective == pytest.approx(task, rel=1e-9, abs=1e-12 * (1.0 + 0.5 * float(dU @ dU))), step.status
+
+
+@pytest.mark.parametrize("pid", [8654, 14074, 15774])
+def test_the_objective_of_campaign_problems_is_their_task_error(pid: int) -> None:
+    from benchmarks.fuzz_solvers import problem_of
+
+    p, _ = problem_of(0, pid)
+    step = QP("daqp").solve(p.Z, p.dU, p.bounds, constraints=p.constraints, terms=p.terms)
+    r = p.Z @ step.dq - p.dU
+    assert step.objective == pytest.approx(0.5 * float(r @ r), rel=1e-9, abs=1e-15)

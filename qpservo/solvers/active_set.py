@@ -114,6 +114,10 @@ def _task_error(p: LeastSquaresQP, res: FloatArray) -> float:
     return 0.5 * float(r @ r)
 
 
+#: Condition number of the dual system above which the task error is computed from the residual.
+_DUAL_FORMULA_COND = 1e6
+
+
 def _try_box_ridge(p: LeastSquaresQP, state: tuple[int, ...]) -> Solution | None:
     """`try_working_set` for the common problem: box only, the ridge alone (no terms, no rows).
 
@@ -175,6 +179,12 @@ def _try_box_ridge(p: LeastSquaresQP, state: tuple[int, ...]) -> Solution | None
         if ambiguous:
             return _try_general(p, WorkingSet(state, ()))
         x = np.array(values)
+        if cond > _DUAL_FORMULA_COND:
+            # (Z Zᵀ + ρ I) y = r solved only to a relative cond · eps: the residual's identity
+            # Z x − b = −ρ y then drifts (1.5 % of the task error at |Z| ~ 1e8): compute it.
+            res = A.dot(x)
+            res -= b
+            return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)))
         return Solution(x, WorkingSet(state, ()), 0.5 * rho * rho * float(y.dot(y)))
     free = _layout(state)[0]
     if not free:

@@ -52,7 +52,7 @@ from ..errors import RangeError, SolverError, UnknownBackendError
 from .active_set import Solution, WorkingSet, polish, try_working_set, working_set_of
 from .backends import QPBackend, make_backend
 from .backends.base import as_answer
-from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step
+from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step, task_objective
 from .pinv import fallback_step
 from .problem import (
     LeastSquaresQP,
@@ -432,6 +432,7 @@ class QP(CheckedSolver):
     ) -> Step:
         x, ws, task_error = solution
         broken, out = _broken(p, x)
+        clipped = out > 0.0
         if broken:
             # The exact solve's answer must keep the box and the rows it was given; one that does not
             # (a bug, a working set that misled the verification) is never applied.
@@ -450,6 +451,8 @@ class QP(CheckedSolver):
         else:
             dq = x[:n].copy()
             slack = float(x[n:].max())
+        if clipped:  # the task error of the step taken, not of the answer a rounding past its box
+            task_error = task_objective(Z, dU, dq)
         state = ws.state
         active = n - state[:n].count(0) if len(state) != n else n - state.count(0)
         return Step(
