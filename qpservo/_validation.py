@@ -32,7 +32,11 @@ def as_float_array(
     ``None`` in ``shape`` accepts any length along that axis; ``names`` describes the axes in messages
     (``("2N", "n")``), by default ``N`` for any length.
     """
-    if np.iscomplexobj(value):
+    try:
+        complex_value = np.iscomplexobj(value)  # it converts too: a ragged list fails here
+    except (TypeError, ValueError):
+        complex_value = False
+    if complex_value:
         raise ShapeError(f"{name}: expected real numbers{' ' + units if units else ''}, got a complex value {value!r}")
     try:
         arr = np.asarray(value, dtype=np.float64)

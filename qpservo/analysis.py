@@ -106,6 +106,7 @@ this module stays cheap.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Literal, NamedTuple, TypeAlias
 
@@ -114,7 +115,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
 from .bounds import motion_time
-from .errors import RangeError, ShapeError, TimingError
+from .errors import NonFiniteError, RangeError, ShapeError, TimingError
 from .estimation import ConstantVelocityKalman, FiniteDifference
 
 if TYPE_CHECKING:
@@ -350,6 +351,15 @@ def _spectral_radius(gains: FloatArray, delta: float) -> FloatArray:
     return np.abs(np.linalg.eigvals(_a_matrices(gains, delta))).max(axis=-1)
 
 
+#: Bisection steps at most: from a scan step of 0.01 to below one ulp of a gain up to 10.
+_BISECTIONS = 64
+
+
+def _check_tol(tol: float) -> float:
+    """A bisection tolerance on the gain: a finite number > 0."""
+    return positive_float(tol, "tol", what="a tolerance on the gain")
+
+
 def _first_unstable_gain(radius: Callable[[FloatArray], FloatArray], tol: float, points: int = _SCAN_POINTS) -> float:
     """The smallest gain whose largest pole modulus ``radius(gains)`` (G,) is ``>= 1``.
 
@@ -363,7 +373,9 @@ def _first_unstable_gain(radius: Callable[[FloatArray], FloatArray], tol: float,
     i = int(unstable[0])
     lo = 0.0 if i == 0 else float(gains[i - 1])
     hi = float(gains[i])
-    while hi - lo > tol:
+    for _ in range(_BISECTIONS):  # a tolerance below one ulp of the gain would never be met
+        if not hi - lo > tol:
+            break
         mid = 0.5 * (lo + hi)
         if radius(np.array([mid]))[0] < 1.0:
             lo = mid
@@ -392,7 +404,7 @@ def max_stable_gain(delta: float, *, method: Literal["closed", "numeric"] = "clo
         ``(0, 10]`` on a grid of step 0.01 for the first gain whose largest pole
         modulus (eigenvalues of the state matrix) is ``>= 1``, then bisect to ``tol``.
     tol
-        Bisection tolerance on ``λ`` for ``method="numeric"``.
+        Bisection tolerance on ``λ`` for ``method="numeric"``, > 0 (the bisection stops at one ulp).
 
     Returns
     -------
@@ -408,7 +420,7 @@ def max_stable_gain(delta: float, *, method: Literal["closed", "numeric"] = "clo
     """
     d = _check_delta(delta)
     if method == "numeric":
-        return _first_unstable_gain(lambda gains: _spectral_radius(gains, d), tol)
+        return _first_unstable_gain(lambda gains: _spectral_radius(gains, d), _check_tol(tol))
     if method != "closed":
         raise RangeError(f"method: expected 'closed' or 'numeric', got {method!r}")
     if d <= 0.25:
@@ -449,9 +461,8 @@ def stable_gain_table(
 def _delta_grid(delta: ArrayLike | None, num: int) -> FloatArray:
     """The delay fractions of a gain table: ``delta`` checked, or ``num`` evenly spaced in [0, 1)."""
     if delta is None:
-        if int(num) != num or num < 1:
-            raise RangeError(f"num: expected a whole number >= 1 of table rows, got {num!r}")
-        return np.arange(int(num)) / float(num)
+        rows = _whole_number(num, "num", "a whole number of table rows")
+        return np.arange(rows) / float(rows)
     return as_float_array(delta, "delta", (None,))
 
 
@@ -503,12 +514,36 @@ def steady_state_error(
     return w / lam
 
 
+def _whole_number(value: object, name: str, what: str) -> int:
+    """``value`` as an int >= 1 (a whole number, not a bool), or a `RangeError` naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float, np.floating)):
+        raise RangeError(f"{name}: expected {what} >= 1, got {value!r}")
+    if not math.isfinite(float(value)) or int(value) != value or value < 1:
+        raise RangeError(f"{name}: expected {what} >= 1, got {value!r}")
+    return int(value)
+
+
+def _ndim(value: ArrayLike, name: str) -> int:
+    """The number of dimensions of an array-like, or a `ShapeError` naming it (a ragged list)."""
+    try:
+        return int(np.ndim(value))
+    except (TypeError, ValueError) as exc:
+        raise ShapeError(f"{name}: expected a rectangular array of numbers, got {value!r}") from exc
+
+
 def _per_period(value: ArrayLike, name: str, units: str, choices: tuple[str, str], period: float) -> FloatArray:
     """``value`` (any shape) in px per period (``choices[1]``) from per second (``choices[0]``)."""
-    raw = np.asarray(value, dtype=np.float64)
+    try:
+        raw = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ShapeError(f"{name}: expected a number or an array of numbers [{units}], got {value!r}") from exc
     arr = as_float_array(raw, name, raw.shape, units=units)
     if units == choices[0]:
-        return np.asarray(arr * period ** (1 + choices[0].count("²")))
+        try:
+            factor = period ** (1 + choices[0].count("²"))
+        except OverflowError as exc:
+            raise NonFiniteError(f"dt: a period of {period} s takes {name} [{units}] beyond float range") from exc
+        return np.asarray(arr * factor)
     if units == choices[1]:
         return arr
     raise RangeError(f"units: expected {choices[0]!r} or {choices[1]!r}, got {units!r}")
@@ -535,7 +570,7 @@ class TrackingPrediction(NamedTuple):
 
 def _motion(w: ArrayLike) -> FloatArray:
     """``w`` checked: (N,) or (N, m) finite px per period, N >= 1."""
-    shape: tuple[None, ...] = (None,) if np.ndim(w) == 1 else (None, None)
+    shape: tuple[None, ...] = (None,) if _ndim(w, "w") == 1 else (None, None)
     motion = as_float_array(w, "w", shape, units="px per period")
     if motion.shape[0] == 0:
         raise ShapeError("w: expected at least one period of motion, got shape (0, ...)")
@@ -659,14 +694,13 @@ def constant_velocity_segments(
     NonFiniteError
         If ``displacement`` or a tolerance holds NaN or inf.
     """
-    shape: tuple[None, ...] = (None,) if np.ndim(displacement) == 1 else (None, None)
+    shape: tuple[None, ...] = (None,) if _ndim(displacement, "displacement") == 1 else (None, None)
     d = as_float_array(displacement, "displacement", shape, units="px per step")
     a_tol = as_finite_float(atol, "atol", units="px")
     r_tol = as_finite_float(rtol, "rtol")
     if a_tol < 0.0 or r_tol < 0.0:
         raise RangeError(f"atol, rtol: expected tolerances >= 0, got atol={a_tol}, rtol={r_tol}")
-    if int(min_length) != min_length or min_length < 1:
-        raise RangeError(f"min_length: expected a whole number of steps >= 1, got {min_length!r}")
+    _whole_number(min_length, "min_length", "a whole number of steps")
     rows = d if d.ndim == 2 else d[:, None]
     starts: list[int] = []
     stops: list[int] = []
@@ -744,7 +778,9 @@ def kalman_gains(
         α = −(Λ² + 8Λ − (Λ + 4)·√(Λ² + 8Λ)) / 8,     β = (Λ² + 4Λ − Λ·√(Λ² + 8Λ)) / 4,
 
     with ``β²/(1 − α) = Λ²``; ``α → 1``, ``β → 2`` as ``Λ → ∞``.  The defaults are the
-    estimator's (``Λ = 2``: ``α ≈ 0.854``, ``β ≈ 0.764``).
+    estimator's (``Λ = 2``: ``α ≈ 0.854``, ``β ≈ 0.764``). They are evaluated as
+    ``α = 2s/(Λ + 4 + s)``, ``β = 4Λ/(Λ + 4 + s)`` with ``s = √Λ·√(Λ + 8)`` (the same values, without
+    the cancellation that made the formulas above lose every digit from ``Λ ≈ 1e7`` on).
 
     Parameters
     ----------
@@ -772,10 +808,11 @@ def kalman_gains(
     r = positive_float(measurement_noise, "measurement_noise", what="a standard deviation", units="px")
     if method == "closed":
         index = q / r
-        root = np.sqrt(index * index + 8.0 * index)
-        alpha = -(index * index + 8.0 * index - (index + 4.0) * root) / 8.0
-        beta = (index * index + 4.0 * index - index * root) / 4.0
-        return EstimatorGains(float(alpha), float(beta))
+        if index == math.inf:  # q/r beyond float range: the limit
+            return EstimatorGains(1.0, 2.0)
+        root = math.sqrt(index) * math.sqrt(index + 8.0)
+        den = index + 4.0 + root
+        return EstimatorGains(2.0 * root / den, 4.0 * index / den)
     if method != "riccati":
         raise RangeError(f"method: expected 'closed' or 'riccati', got {method!r}")
     import control
@@ -783,7 +820,13 @@ def kalman_gains(
     F = np.array([[1.0, 1.0], [0.0, 1.0]])
     G = np.array([[0.5], [1.0]])
     H = np.array([[1.0, 0.0]])
-    _, P, _ = control.dlqe(F, G, H, np.array([[q * q]]), np.array([[r * r]]))
+    try:
+        _, P, _ = control.dlqe(F, G, H, np.array([[q * q]]), np.array([[r * r]]))
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:
+        raise RangeError(
+            f"process_noise, measurement_noise: the Riccati solve failed for q/r = {q / r:.3g} "
+            f"({type(exc).__name__}); method='closed' gives the gains at any ratio"
+        ) from exc
     prior = np.asarray(P, dtype=np.float64)
     K = prior[:, 0] / (prior[0, 0] + r * r)
     return EstimatorGains(float(K[0]), float(K[1]))
@@ -1091,7 +1134,7 @@ def feedforward_max_stable_gain(delta: float, *, estimator: EstimatorLike = "kal
     """
     d = _check_delta(delta)
     loop, _ = _loop(1.0, 1.0, d, estimator)
-    return _ff_max_gain(loop, positive_float(tol, "tol", what="a tolerance"))
+    return _ff_max_gain(loop, _check_tol(tol))
 
 
 def feedforward_stable_gain_table(

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
-from .errors import NonFiniteError, RangeError
+from .errors import NonFiniteError, RangeError, ShapeError
 
 __all__ = [
     "MAX_NOISE",
@@ -71,8 +71,9 @@ class TargetMotionEstimate(Protocol):
         ...
 
 
-MAX_NOISE = 1e100
-"""The largest noise a filter accepts [px, 1/m]: its square must stay within float range."""
+MAX_NOISE = 1e6
+"""The largest noise a filter accepts [px, 1/m]: a million pixels is a thousand images; beyond, the
+filters' variances and gains leave the range where their arithmetic holds."""
 
 _GATE = 16.0  # χ² with 2 degrees of freedom: beyond 4σ an innovation is a change of the target's motion
 
@@ -166,7 +167,7 @@ class FiniteDifference:
             return
         w = unexplained_motion(uv, self._last, ex)
         self._last = uv.copy()
-        if np.isnan(w).any() or (self._w is not None and float(np.abs(w - self._w).max()) > self.jump):
+        if np.isnan(w).any() or (self._w is not None and float(np.abs(w - self._w).max(initial=0.0)) > self.jump):
             # A point not seen twice, or the motion changed by more than a jump: start again.
             self._w = None
             return
@@ -259,7 +260,7 @@ class ConstantVelocityKalman:
         # The target-induced position moves by u; the robot's own motion moved the pixels by ex.
         m_pred = self._m + self._u + ex.ravel()
         innovation = z - m_pred
-        if self._updates > 0 and float(np.abs(innovation).max()) > self.jump:
+        if self._updates > 0 and float(np.abs(innovation).max(initial=0.0)) > self.jump:
             # The first update sets the velocity (any size); after that, a large surprise is a jump.
             self._start(z)
             return
@@ -319,6 +320,16 @@ def _moved_on(theta: float, turn: float, vz: float, lo: float, hi: float) -> tup
     return min(max(theta / den, lo), hi), (1.0 - turn) / (den * den)
 
 
+def _checked_motion(
+    previous: ArrayLike, pixels: ArrayLike, twist: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """`DepthEstimator.update`'s arguments, checked (pixels may hold NaN rows: points not found)."""
+    uv = as_float_array(pixels, "pixels", (None, 2), units="[px]", finite=False)
+    last = as_float_array(previous, "previous", (uv.shape[0], 2), units="[px]", finite=False)
+    tw = as_float_array(twist, "twist", (6,), units="[m, rad]", finite=False)
+    return last, uv, tw
+
+
 class DepthEstimator:
     """Each point's depth from its image motion and the camera's own motion (``depth="estimated"``).
 
@@ -343,7 +354,7 @@ class DepthEstimator:
     measurement_noise
         Pixel noise [px], in (0, `MAX_NOISE`].
     min_depth, max_depth
-        The estimates are kept within these [m].
+        The estimates are kept within these [m]; ``initial`` must be too.
     """
 
     def __init__(
@@ -356,7 +367,12 @@ class DepthEstimator:
         min_depth: float = 0.05,
         max_depth: float = 20.0,
     ) -> None:
-        init = np.asarray(initial, dtype=float)
+        try:
+            init = np.asarray(initial, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ShapeError(f"initial: expected a depth [m] or one per point, got {initial!r}") from exc
+        if init.ndim > 1:
+            raise ShapeError(f"initial: expected a depth [m] or one per point (N,), got shape {init.shape}")
         if not np.isfinite(init).all() or (init <= 0.0).any():
             raise RangeError(f"initial: expected depths > 0 m, got {init.tolist()}")
         self.initial = init
@@ -379,6 +395,11 @@ class DepthEstimator:
         self.max_depth = positive_float(max_depth, "max_depth", what="a depth", units="m")
         if self.max_depth <= self.min_depth:
             raise RangeError(f"max_depth: expected more than min_depth = {self.min_depth} m, got {self.max_depth}")
+        if (init < self.min_depth).any() or (init > self.max_depth).any():
+            raise RangeError(
+                f"initial: expected depths within [min_depth, max_depth] = [{self.min_depth}, {self.max_depth}] m, "
+                f"got {init.tolist()}"
+            )
         self._n: int | None = None
         self.reset()
 
@@ -418,7 +439,14 @@ class DepthEstimator:
         -------
         depths : ndarray
             ``(n,)`` the current depth estimates [m], within ``[min_depth, max_depth]``.
+
+        Raises
+        ------
+        RangeError
+            If ``n`` is not a whole number >= 0.
         """
+        if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise RangeError(f"n: expected a whole number of points >= 0, got {n!r}")
         if self._x is None or self._n != n:
             self._init(n)
         d = self.depths
@@ -439,7 +467,22 @@ class DepthEstimator:
         """
         from .camera import point_interaction
 
+        if not (
+            type(twist) is np.ndarray
+            and twist.shape == (6,)
+            and type(pixels) is np.ndarray
+            and type(previous) is np.ndarray
+            and pixels.ndim == 2
+            and previous.shape == pixels.shape
+        ):
+            previous, pixels, twist = _checked_motion(previous, pixels, twist)
+        if not math.isfinite(twist.dot(twist)):
+            raise NonFiniteError(f"twist: expected the camera's finite displacement (v [m], ω [rad]), got {twist}")
+        if not all(hasattr(camera, k) for k in ("fx", "fy", "cx", "cy")):
+            raise ShapeError(f"camera: expected a qpservo.Camera, got {type(camera).__name__}")
         n = pixels.shape[0]
+        if self._n is None and self.initial.ndim == 1 and self.initial.shape[0] != n:
+            raise ShapeError(f"initial: {self.initial.shape[0]} depths for {n} points")
         if self._x is None or self._n != n:
             self._init(n)
         assert self._x is not None and self._P is not None

@@ -740,6 +740,9 @@ class JointDamper(Limit):
             as_float_array(influence, "influence", (None,) * np.ndim(influence), units="[rad]"), dtype=float
         )
         safe = np.asarray(as_float_array(safety, "safety", (None,) * np.ndim(safety), units="[rad]"), dtype=float)
+        for name, arr in (("influence", infl), ("safety", safe)):
+            if arr.ndim > 1:
+                raise ShapeError(f"{name}: expected a distance [rad] or one per joint (n,), got shape {arr.shape}")
         if (safe < 0.0).any():
             raise RangeError(f"safety: expected a safety distance >= 0 rad, got {safe.tolist()}")
         try:

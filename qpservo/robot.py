@@ -116,7 +116,7 @@ class Robot:
         acceleration limit.
     home
         ``(nq,)`` home configuration [rad]; by default the middle of the position limits (the model's
-        neutral configuration where a joint has none).
+        neutral configuration where a joint has none, and for a continuous or planar joint).
     tool_frame
         Name of the tool frame whose pose runs record; by default the camera frame.
     name
@@ -156,8 +156,8 @@ class Robot:
         self.name = name or model.name
         self.camera_frame = camera_frame
         self._fid = model.getFrameId(camera_frame)
-        self.tool_frame = tool_frame or camera_frame
-        if not model.existFrame(self.tool_frame):
+        self.tool_frame = camera_frame if tool_frame is None else tool_frame
+        if not isinstance(self.tool_frame, str) or not self.tool_frame or not model.existFrame(self.tool_frame):
             raise ShapeError(f"tool_frame: no frame named {self.tool_frame!r} in the model")
         self._tool_fid = model.getFrameId(self.tool_frame)
         n = model.nv
@@ -196,6 +196,9 @@ class Robot:
         if home is None:
             neutral = np.array(pin.neutral(model), dtype=float)
             finite = np.isfinite(limits.q_min) & np.isfinite(limits.q_max)
+            for joint in model.joints[1:]:
+                if joint.nq != joint.nv:  # a continuous or planar joint's (cos, sin): its neutral, not a midpoint
+                    finite[joint.idx_q : joint.idx_q + joint.nq] = False
             home_arr = np.where(finite, 0.5 * (limits.q_min + limits.q_max), neutral)
         else:
             home_arr = as_float_array(home, "home", (model.nq,), units="[rad]")
@@ -284,6 +287,10 @@ class Robot:
         q_min = _huge_to_inf(model.lowerPositionLimit)
         q_max = _huge_to_inf(model.upperPositionLimit)
         if position_limits is not None:
+            if not isinstance(position_limits, (tuple, list)) or len(position_limits) != 2:
+                raise ShapeError(
+                    f"position_limits: expected a pair (q_min, q_max) of (nq,) arrays [rad], got {position_limits!r}"
+                )
             q_min = as_float_array(position_limits[0], "position_limits[0]", (model.nq,), units="[rad]", finite=False)
             q_max = as_float_array(position_limits[1], "position_limits[1]", (model.nq,), units="[rad]", finite=False)
         v_max = _huge_to_inf(model.velocityLimit)
@@ -592,13 +599,14 @@ class Robot:
         return f"Robot({self.name!r}, {dims}, camera_frame={self.camera_frame!r})"
 
 
+_COMMENT = re.compile(r"<!--.*?-->", re.DOTALL)
 _LIMIT_TAG = re.compile(r"<joint\b[^>]*\bname\s*=\s*\"([^\"]*)\"[^>]*>(.*?)</joint>", re.DOTALL)
 
 
 def _limits_without_velocity(text: str) -> list[str]:
-    """Names of the URDF's joints whose ``<limit>`` tag has no ``velocity`` attribute."""
+    """Names of the URDF's joints whose ``<limit>`` tag has no ``velocity`` attribute (comments ignored)."""
     out = []
-    for name, body in _LIMIT_TAG.findall(text):
+    for name, body in _LIMIT_TAG.findall(_COMMENT.sub("", text)):
         for tag in re.findall(r"<limit\b[^>]*>", body):
             if "velocity" not in tag:
                 out.append(name)
@@ -607,4 +615,4 @@ def _limits_without_velocity(text: str) -> list[str]:
 
 def _with_placeholder_velocity(text: str) -> str:
     """The URDF with ``velocity="1"`` added to limit tags without one (velocity_limits= replaces them)."""
-    return re.sub(r"<limit\b(?![^>]*velocity)", '<limit velocity="1"', text)
+    return re.sub(r"<limit\b(?![^>]*velocity)", '<limit velocity="1"', _COMMENT.sub("", text))

@@ -52,6 +52,9 @@ def null_space_basis(Z: FloatArray) -> FloatArray:
     n = Za.shape[1]
     if Za.shape[0] == 0:
         return np.eye(n)
+    big = float(np.abs(Za).max())
+    if big > 1e150:  # the SVD's singular values would overflow: the null space does not change with scale
+        Za = Za / big
     _, s, Vt = np.linalg.svd(Za, full_matrices=True)
     rank = int((s > NULL_SPACE_TOL * s[0]).sum()) if s.size and s[0] > 0.0 else 0
     return np.ascontiguousarray(Vt[rank:].T)

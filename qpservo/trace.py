@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ._validation import FloatArray
-from .errors import ShapeError
+from .errors import MissingFileError, ShapeError
 
 __all__ = ["LIMIT_TOL", "SUMMARY_KEYS", "Trace"]
 
@@ -42,6 +42,22 @@ SUMMARY_KEYS = (
     "max_summed_error_px",
 )
 """Keys of `Trace.summary`, in order."""
+
+
+#: The fields with one row a step.
+_PER_STEP = (
+    "t",
+    "q",
+    "joint_velocity",
+    "tool_pose",
+    "errors",
+    "pixels",
+    "tau",
+    "solve_time",
+    "status",
+    "active_bounds",
+    "lost",
+)
 
 
 @dataclass(frozen=True)
@@ -139,7 +155,13 @@ class Trace:
     lost_errors: FloatArray | None = None
 
     def __post_init__(self) -> None:
+        if np.ndim(self.dq) != 2:
+            raise ShapeError(f"dq: expected (K, n) joint steps [rad], got shape {np.shape(self.dq)}")
         n, K = self.dq.shape[1], self.dq.shape[0]
+        for name in _PER_STEP:
+            shape = np.shape(getattr(self, name))
+            if not shape or shape[0] != K:
+                raise ShapeError(f"{name}: expected one row a step ({K} steps, as dq), got shape {shape}")
         if self.a_max is None:
             object.__setattr__(self, "a_max", np.full(n, np.inf))
         if self.slack is None:
@@ -324,11 +346,31 @@ class Trace:
             was not JSON was saved as its text).
         """
         import json
+        import zipfile
 
-        with np.load(Path(path), allow_pickle=False) as data:
-            kwargs: dict[str, Any] = {k: data[k] for k in data.files if k not in ("dt", "params")}
-            kwargs["dt"] = float(data["dt"])
-            kwargs["params"] = json.loads(str(data["params"]))
+        file = Path(path)
+        if not file.is_file():
+            raise MissingFileError(f"path: no trace file at {file}")
+        try:
+            with np.load(file, allow_pickle=False) as data:
+                kwargs: dict[str, Any] = {k: data[k] for k in data.files if k not in ("dt", "params")}
+                kwargs["dt"] = float(data["dt"])
+                kwargs["params"] = json.loads(str(data["params"]))
+        except (zipfile.BadZipFile, EOFError, OSError, KeyError, ValueError, TypeError) as exc:
+            raise ShapeError(
+                f"path: {file} is not a trace written by Trace.to_npz ({type(exc).__name__}: {exc})"
+            ) from exc
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        missing = sorted(
+            f.name
+            for f in fields(cls)
+            if f.default is MISSING and f.default_factory is MISSING and f.name not in kwargs
+        )
+        if unknown or missing:
+            raise ShapeError(
+                f"path: {file} is not a trace written by Trace.to_npz (unknown {unknown}, missing {missing})"
+            )
         return cls(**kwargs)
 
     def to_csv(self, path: str | PathLike[str]) -> None:

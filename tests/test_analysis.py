@@ -474,3 +474,51 @@ def test_feedforward_bad_arguments() -> None:
     for call, error, name in cases:
         with pytest.raises(error, match=rf"^{name}\b"):
             call()
+
+
+@pytest.mark.parametrize("index", [1e-300, 1e-6, 2.0, 1e3, 1e7, 3e8, 1e9, 1e160])
+def test_kalman_gains_keep_their_digits_at_any_tracking_index(index: float) -> None:
+    """The textbook formulas cancel catastrophically for large q/r (α = 1.002 at Λ = 1e7, NaN at 1e160):
+    the gains stay in α ∈ (0, 1], β ∈ (0, 2] and keep β²/(1 − α) = Λ² where 1 − α is resolved."""
+    alpha, beta = an.kalman_gains(index, 1.0)
+    assert 0.0 < alpha <= 1.0 and 0.0 < beta <= 2.0
+    if 1e-6 <= index <= 1e4:
+        assert beta * beta / (1.0 - alpha) == pytest.approx(index * index, rel=1e-9)
+    if 1e-3 <= index <= 1e3:
+        ref = an.kalman_gains(index, 1.0, method="riccati")
+        assert (alpha, beta) == pytest.approx(tuple(ref), rel=1e-7)
+
+
+def test_a_large_process_noise_keeps_the_feedforward_analysis_right() -> None:
+    fast = ConstantVelocityKalman(process_noise=1e6)  # the largest accepted noise: the gains → (1, 2)
+    limit = an.feedforward_max_stable_gain(0.1, estimator=fast)
+    assert limit == pytest.approx(
+        an.feedforward_max_stable_gain(0.1, estimator=ConstantVelocityKalman(process_noise=1e4)), rel=1e-3
+    )
+
+
+def test_a_bisection_tolerance_below_an_ulp_still_ends_and_none_is_refused() -> None:
+    assert an.max_stable_gain(0.3, method="numeric", tol=1e-300) == pytest.approx(an.max_stable_gain(0.3), rel=1e-12)
+    assert an.feedforward_max_stable_gain(0.3, tol=1e-300) == pytest.approx(
+        an.feedforward_max_stable_gain(0.3), rel=1e-9
+    )
+    for tol in (0.0, -1.0):
+        with pytest.raises(RangeError, match="tol"):
+            an.max_stable_gain(0.3, method="numeric", tol=tol)
+        with pytest.raises(RangeError, match="tol"):
+            an.feedforward_max_stable_gain(0.3, tol=tol)
+
+
+def test_ragged_and_non_whole_inputs_are_named() -> None:
+    ragged = [[1.0], [1.0, 2.0]]
+    with pytest.raises(ShapeError, match="displacement"):
+        an.constant_velocity_segments(ragged)
+    with pytest.raises(ShapeError, match="w"):
+        an.predicted_tracking_error(ragged, 1.0, 0.0)
+    for bad in (float("nan"), float("inf"), None, True):
+        with pytest.raises(RangeError, match="min_length"):
+            an.constant_velocity_segments([0.0, 1.0], min_length=bad)
+        with pytest.raises(RangeError, match="num"):
+            an.stable_gain_table(num=bad)
+    with pytest.raises(NonFiniteError, match="dt"):
+        an.feedforward_steady_state_error(1.0, 1.0, 4e299)

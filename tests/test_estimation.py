@@ -298,3 +298,38 @@ def test_a_point_lost_while_the_camera_closes_in_comes_back_at_its_depth() -> No
 def test_a_noise_whose_square_leaves_float_range_is_refused(make, name: str) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises((RangeError, NonFiniteError), match=name):
         make()
+
+
+def test_the_depth_filter_names_what_would_make_it_nan() -> None:
+    cam = pa10_camera()
+    px = np.array([[500.0, 400.0], [600.0, 300.0]])
+    tw = np.array([0.0, 0.0, 0.01, 0.0, 0.0, 0.0])
+    for initial in (1e-300, 1e-12, 100.0):  # outside [min_depth, max_depth]: NaN depths or a division by 0
+        with pytest.raises(RangeError, match="initial"):
+            DepthEstimator(initial=initial)
+    with pytest.raises(ShapeError, match="initial"):
+        DepthEstimator(initial="a")
+    d = DepthEstimator()
+    with pytest.raises(NonFiniteError, match="twist"):
+        d.update(px, px + 1.0, tw * np.nan, cam)
+    with pytest.raises(ShapeError, match="twist"):
+        d.update(px, px + 1.0, tw[:5], cam)
+    with pytest.raises(ShapeError, match="camera"):
+        d.update(px, px + 1.0, tw, None)
+    with pytest.raises(ShapeError, match="initial"):
+        DepthEstimator(initial=[0.5, 0.6, 0.7]).update(px, px + 1.0, tw, cam)
+    for n in (-1, 1.5, True):
+        with pytest.raises(RangeError, match="n"):
+            d.depths_for(n)  # type: ignore[arg-type]
+    d.update(px.tolist(), (px + 1.0).tolist(), tw.tolist(), cam)  # lists are fine
+    assert np.isfinite(d.depths).all()
+
+
+def test_the_motion_estimators_take_ragged_and_empty_pixels_calmly() -> None:
+    for make in (FiniteDifference, ConstantVelocityKalman):
+        with pytest.raises(ShapeError, match="pixels"):
+            make().update([[0.0, 0.0], [1.0]], None)
+        e = make()
+        empty = np.zeros((0, 2))
+        for explained in (None, empty, empty):  # no point at all, three periods running
+            e.update(empty, explained)

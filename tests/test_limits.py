@@ -741,3 +741,11 @@ def test_braking_with_a_joint_far_outside_its_limits_at_an_absurd_speed_ends() -
     assert np.isfinite(out.bounds.lb).all() and np.isfinite(out.bounds.ub).all()
     assert (out.bounds.ub <= 0.0).all()  # never further out
     assert np.isfinite(out.step.dq).all()
+
+
+def test_a_joint_damper_takes_distances_per_joint_not_matrices() -> None:
+    for influence in (np.full((7, 7), 0.3), [[0.3]]):
+        with pytest.raises(ShapeError, match="influence"):
+            JointDamper(influence=influence)
+    with pytest.raises(ShapeError, match="safety"):
+        JointDamper(safety=np.full((7, 1), 0.01))

@@ -282,3 +282,31 @@ def test_difference_and_the_limit_checks_name_their_bad_arguments() -> None:
             check(q, tol=None)  # type: ignore[arg-type]
         with pytest.raises(RangeError, match="tol"):
             check(q, tol=-1.0)
+
+
+CONTINUOUS_URDF = """<?xml version="1.0"?>
+<robot name="spin">
+  <link name="base"/><link name="l1"/><link name="cam"/>
+  <joint name="j1" type="continuous"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <!-- <limit effort="1"/> a commented-out limit without a velocity -->
+    <limit velocity="1" effort="1"/></joint>
+  <joint name="cj" type="fixed"><parent link="l1"/><child link="cam"/><origin xyz="0.1 0 0"/></joint>
+</robot>
+"""
+
+
+def test_a_continuous_joint_is_at_home_at_its_neutral_and_comments_are_not_read(tmp_path: Path) -> None:
+    import pinocchio as pin
+
+    path = tmp_path / "spin.urdf"
+    path.write_text(CONTINUOUS_URDF)  # its commented-out limit once read as one without a velocity
+    robot = Robot.from_urdf(path, camera_frame="cam")
+    np.testing.assert_array_equal(robot.home, pin.neutral(robot.model))  # (cos, sin) = (1, 0), not (0, 0)
+    R = robot.camera_pose(robot.home)[:3, :3]
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    with pytest.raises(ShapeError, match="tool_frame"):
+        Robot.from_urdf(path, camera_frame="cam", tool_frame="")
+    with pytest.raises(ShapeError, match="tool_frame"):
+        Robot.from_urdf(path, camera_frame="cam", tool_frame=3)  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="position_limits"):
+        Robot.from_urdf(path, camera_frame="cam", position_limits=5)  # type: ignore[arg-type]

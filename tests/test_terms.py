@@ -173,3 +173,13 @@ def test_a_step_with_the_posture_is_finite_and_inside_its_bounds(
     step = QP(backend).solve(ctx.Z, dU, bounds, terms=[term])
     assert np.isfinite(step.dq).all()
     assert bounds.contains(step.dq, tol=0.0)
+
+
+def test_the_null_space_of_a_huge_but_finite_jacobian_is_its_own() -> None:
+    from qpservo.terms import null_space_basis
+
+    Z = np.full((4, 7), 1e308)  # rank 1: the SVD's singular values overflowed, and rank came out 0
+    B = null_space_basis(Z)
+    assert B.shape == (7, 6)
+    np.testing.assert_allclose(B.T @ B, np.eye(6), atol=1e-12)
+    assert np.abs((Z / 1e308) @ B).max() < 1e-12

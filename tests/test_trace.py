@@ -140,3 +140,28 @@ def test_lost_errors_of_another_shape_are_refused_and_partial_steps_do_not_sum(t
     whole = ~np.isnan(errors).any(axis=1)
     assert partial.summary()["max_summed_error_px"] == pytest.approx(errors[whole].sum(axis=1).max())
     assert partial.summary()["max_summed_error_px"] <= trace.summary()["max_summed_error_px"]
+
+
+def test_from_npz_names_a_file_that_is_not_a_trace(trace: Trace, tmp_path: Path) -> None:
+    from qpservo.errors import MissingFileError, ShapeError
+
+    with pytest.raises(MissingFileError, match="no trace file"):
+        Trace.from_npz(tmp_path / "none.npz")
+    good = tmp_path / "good.npz"
+    trace.to_npz(good)
+    data = good.read_bytes()
+    for name, content in (("truncated", data[: len(data) // 2]), ("empty", b""), ("text", b"not a trace\n")):
+        bad = tmp_path / f"{name}.npz"
+        bad.write_bytes(content)
+        with pytest.raises(ShapeError, match=r"not a trace written by Trace\.to_npz"):
+            Trace.from_npz(bad)
+    with np.load(good) as z:
+        arrays = {k: z[k] for k in z.files}
+    short = dict(arrays, q=arrays["q"][:3])
+    np.savez(tmp_path / "short.npz", **short)
+    with pytest.raises(ShapeError, match=r"q: expected one row a step"):
+        Trace.from_npz(tmp_path / "short.npz")
+    missing = {k: v for k, v in arrays.items() if k != "lost"}
+    np.savez(tmp_path / "missing.npz", **missing)
+    with pytest.raises(ShapeError, match="missing"):
+        Trace.from_npz(tmp_path / "missing.npz")

@@ -278,3 +278,17 @@ def test_bad_arguments_raise_shape_error(kwargs: dict, match: str) -> None:
     args = {"camera_pose": EYE, "marker_pose": TILTED, **kwargs}
     with pytest.raises(ShapeError, match=match):
         render_view(CAM, **args)
+
+
+def test_a_blur_too_wide_and_an_out_image_opencv_cannot_draw_into_are_named() -> None:
+    from qpservo.errors import RangeError
+    from qpservo.vision.render import MAX_BLUR
+
+    cam = Camera.from_fov(50.0, 1024, 768)
+    T = np.eye(4)
+    T[2, 3] = 0.5
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    with pytest.raises(RangeError, match="blur_sigma"):
+        render_view(cam, np.eye(4), T, blur_sigma=MAX_BLUR * 2)  # OpenCV's cost grows with it: 35 s at 1000
+    with pytest.raises(ShapeError, match="C-contiguous"):
+        render_view(cam, np.eye(4), T, out=np.zeros((768, 2048, 3), np.uint8)[:, ::2])

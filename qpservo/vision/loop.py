@@ -37,7 +37,7 @@ from ._checks import camera_with_image, flag, real, whole
 from .aruco import ArucoDetection, aruco_texture, detect_aruco
 from .detect import Detection, MarkerTracker, detect_marker1
 from .pose import estimate_marker_pose
-from .render import Background, check_background, projected_ellipse_centres, render_view
+from .render import Background, check_background, check_blur, projected_ellipse_centres, render_view
 
 __all__ = ["VisionMeasurement"]
 
@@ -116,7 +116,7 @@ class VisionMeasurement:
         self.max_predicted = whole(max_predicted, "max_predicted", least=0, what="steps")
         self.tracking = flag(tracking, "tracking")
         self.estimate_depth = flag(estimate_depth, "estimate_depth")
-        self.blur_sigma = real(blur_sigma, "blur_sigma", units="px", least=0.0)
+        self.blur_sigma = check_blur(blur_sigma)
         self.noise_std = real(noise_std, "noise_std", units="grey levels", least=0.0)
         self.seed = whole(seed, "seed", least=0, what="a seed")
         self.background = check_background(camera, background)

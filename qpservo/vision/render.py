@@ -54,7 +54,9 @@ from .marker import (
 )
 
 __all__ = [
+    "MAX_BLUR",
     "camera_from_marker",
+    "check_blur",
     "marker_homography",
     "perspective_bias",
     "projected_circle_centres",
@@ -292,9 +294,13 @@ def _fill_background(camera: Camera, background: Background, out: NDArray[np.uin
     """Return ``out`` (or a new image) filled with the (checked) background."""
     h, w = camera.height, camera.width
     if out is not None and (
-        not isinstance(out, np.ndarray) or out.dtype != np.uint8 or out.shape != (h, w, 3) or not out.flags.writeable
+        not isinstance(out, np.ndarray)
+        or out.dtype != np.uint8
+        or out.shape != (h, w, 3)
+        or not out.flags.writeable
+        or not out.flags.c_contiguous  # OpenCV draws into contiguous images only
     ):
-        raise ShapeError(f"out: expected a writeable uint8 array of shape ({h}, {w}, 3)")
+        raise ShapeError(f"out: expected a writeable, C-contiguous uint8 array of shape ({h}, {w}, 3)")
     if isinstance(background, np.ndarray):
         src = background
     else:
@@ -312,6 +318,37 @@ def _plain_background(h: int, w: int, colour: tuple[int, ...]) -> NDArray[np.uin
     out = np.asarray(cv2.merge([np.full((h, w), c, dtype=np.uint8) for c in colour]), dtype=np.uint8)
     out.setflags(write=False)
     return out
+
+
+MAX_BLUR = 50.0
+"""The largest blur a rendered frame takes [px]: the marker's circles are about 35 px wide at 0.5 m,
+so a blur beyond this leaves nothing to see, and OpenCV's cost grows with the kernel (35 s at 1000)."""
+
+
+def check_blur(value: float) -> float:
+    """A blur's standard deviation [px], in ``[0, MAX_BLUR]``.
+
+    Parameters
+    ----------
+    value
+        The standard deviation [px].
+
+    Returns
+    -------
+    float
+        ``value`` as a float.
+
+    Raises
+    ------
+    RangeError
+        If it is negative or above `MAX_BLUR`.
+    NonFiniteError, ShapeError
+        If it is NaN, inf or not a number.
+    """
+    sigma = real(value, "blur_sigma", units="px", least=0.0)
+    if sigma > MAX_BLUR:
+        raise RangeError(f"blur_sigma: expected a blur of at most {MAX_BLUR:g} px, got {sigma}")
+    return sigma
 
 
 def render_view(
@@ -341,8 +378,8 @@ def render_view(
         A ``(B, G, R)`` colour, or a ``(height, width, 3)`` uint8 BGR image
         (copied, not modified).
     blur_sigma
-        Standard deviation of a Gaussian blur applied to the whole frame [px];
-        0 for none.
+        Standard deviation of a Gaussian blur applied to the whole frame [px], in
+        ``[0, MAX_BLUR]``; 0 for none.
     noise_std
         Standard deviation of additive Gaussian pixel noise [grey levels];
         0 for none.
@@ -389,7 +426,7 @@ def render_view(
     """
     camera_with_image(camera)
     Tcm = camera_from_marker(camera_pose, marker_pose)
-    sigma = real(blur_sigma, "blur_sigma", units="px", least=0.0)
+    sigma = check_blur(blur_sigma)
     noise = real(noise_std, "noise_std", units="grey levels", least=0.0)
     bg = check_background(camera, background)
     if rng is not None and not isinstance(rng, np.random.Generator):
