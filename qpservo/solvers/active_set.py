@@ -346,6 +346,32 @@ def _gradient(p: LeastSquaresQP, x: FloatArray) -> tuple[FloatArray, FloatArray]
     return res, g
 
 
+def _wrong_slack(
+    p: LeastSquaresQP, xs: list[float], gl: list[float], state: tuple[int, ...] | list[int], lam_abs: FloatArray | None
+) -> int:
+    """The slack at a bound whose multiplier has the wrong sign, measured on its own scale (-1: none).
+
+    A soft row set's slack has no task rows: its gradient is ``w σ − Σ λ_r`` over its active rows, so
+    its rounding is that of those terms, not of ``‖A‖`` (which sets the joints' tolerance and can be
+    1e14 times larger on a badly scaled problem, where it hid a slack that should rise). ``lam_abs``
+    is ``|G_Rᵀ| |λ|`` per variable (None without rows)."""
+    w = p.w
+    worst, ratio = -1, 1.0
+    for i in range(p.n, len(xs)):
+        s = state[i]
+        if not s:
+            continue
+        wi = w if isinstance(w, float) else float(w[i])
+        scale = abs(wi * xs[i]) + (0.0 if lam_abs is None else float(lam_abs[i]))
+        if p.c is not None:
+            scale += abs(float(p.c[i]))
+        tol = 1e-12 * scale + 1e-300
+        r = s * gl[i] / tol
+        if r > ratio:
+            worst, ratio = i, r
+    return worst
+
+
 def _tolerances(p: LeastSquaresQP, xs: list[float]) -> tuple[float, float]:
     """Rounding scales of the gradient: ``(multiplier tolerance, stationarity tolerance)``.
 
@@ -475,6 +501,10 @@ def _try_general(p: LeastSquaresQP, ws: WorkingSet) -> Solution | None:
             ambiguous.append(i)
     if ambiguous and not rows and release_test(p, xs, state, ambiguous) >= 0:
         return None
+    if len(xs) > p.n:
+        lam_abs = None if lam is None or G is None else np.abs(G[list(rows)]).T @ np.abs(lam)
+        if _wrong_slack(p, xs, gl, state, lam_abs) >= 0:
+            return None  # a slack should leave its bound: not the optimum
     return Solution(x, ws, _task_error(p, res))
 
 
@@ -668,6 +698,8 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
         if lam_row >= 0 and lam_wrong >= wrong:
             rows.remove(lam_row)
             continue
+        if worst < 0 and nx > p.n:
+            worst = _wrong_slack(p, xs, gl, state, np.abs(G[rows]).T @ np.abs(lam) if rows and G is not None else None)
         if worst < 0 and not rows:
             ambiguous = [i for i in range(nx) if state[i] and abs(gl[i]) <= 1e6 * mtol]
             worst = release_test(p, xs, state, ambiguous) if ambiguous else -1
