@@ -180,9 +180,9 @@ class ImageServo:
                     f'target_depth: interaction="{self.interaction}" needs the target\'s depths [m] (a number or (N,))'
                 )
             zt = (
-                np.full(self._n, as_finite_float(target_depth, "target_depth", units="m"))  # type: ignore[arg-type]
-                if np.ndim(target_depth) == 0
-                else (as_float_array(target_depth, "target_depth", (self._n,), units="[m]"))
+                as_float_array(target_depth, "target_depth", (self._n,), units="[m]")
+                if isinstance(target_depth, (list, tuple, np.ndarray)) and np.asarray(target_depth, dtype=object).ndim
+                else np.full(self._n, as_finite_float(target_depth, "target_depth", units="m"))  # type: ignore[arg-type]
             )
             if not np.isfinite(zt).all() or (zt <= 0.0).any():
                 raise DepthError(f"target_depth: expected depths > 0 m, got {np.asarray(zt).tolist()}")

@@ -288,8 +288,9 @@ def test_a_still_target_shows_no_motion_to_the_feedforward_whatever_the_interact
 def test_target_depth_gain_and_timing_are_named_when_wrong() -> None:
     robot, camera = pa10(), pa10_camera()
     px = np.array([[500.0, 380.0], [540.0, 380.0], [500.0, 420.0]])
-    with pytest.raises(ShapeError, match="target_depth"):
-        ImageServo(robot, camera, QP("daqp"), target=px, interaction="desired", target_depth="abc")
+    for bad in ("abc", [[0.5], [0.5, 1.0]], [0.5]):  # not a number, ragged, one depth for three points
+        with pytest.raises(ShapeError, match="target_depth"):
+            ImageServo(robot, camera, QP("daqp"), target=px, interaction="desired", target_depth=bad)
     with pytest.raises(NonFiniteError, match="gain"):
         ImageServo(robot, camera, QP("daqp"), target=px, gain=10**400)
     huge = ImageServo(robot, camera, QP("daqp"), target=px + 5.0, gain=1e308)
