@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from qpservo import QP, DampedLeastSquares, ImageServo, PseudoInverse, StepStatus, pa10, pa10_camera
 from qpservo.errors import SolverError
@@ -138,3 +140,54 @@ def test_only_qpservos_own_solvers_go_unguarded() -> None:
     assert servo._solve == servo.solver.solve_trusted  # no wrapper on the hot path
     servo.solver = Scripted(_step(np.full(7, np.nan)))  # assigning rebinds, guard included
     assert servo.step(Q, PIXELS, dt=0.01, deadline=None).step.status is StepStatus.FALLBACK
+
+
+@st.composite
+def user_answers(draw: st.DrawFn) -> Any:
+    """What a user's solver might hand back: a Step with any dq (shape, dtype, NaN, inf, huge, far out
+    of its box), something that is not a Step, or an exception."""
+    kind = draw(st.sampled_from(["step", "step", "step", "none", "tuple", "raise", "qpservo-raise"]))
+    if kind == "none":
+        return None
+    if kind == "tuple":
+        return (np.zeros(7), "optimal")
+    if kind == "raise":
+        return draw(st.sampled_from([RuntimeError("boom"), ValueError("bad"), ZeroDivisionError("0")]))
+    if kind == "qpservo-raise":
+        return SolverError("strict: no step")
+    n = draw(st.sampled_from([7, 7, 7, 0, 2, 8]))
+    values = draw(
+        st.lists(
+            st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1.0, 1.0)),
+            min_size=n,
+            max_size=n,
+        )
+    )
+    dtype = draw(st.sampled_from([np.float64, np.float64, np.float32]))
+    with np.errstate(over="ignore"):  # float32 of a huge value is inf: one more bad answer
+        return _step(np.asarray(values, dtype=dtype))
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(answer=user_answers(), limits=st.sampled_from(["default", "acceleration"]))
+def test_whatever_a_users_solver_returns_the_command_is_finite_and_inside_its_bounds(answer: Any, limits: str) -> None:
+    from qpservo import DEFAULT_LIMITS, AccelerationLimit, PositionLimit, VelocityLimit
+
+    chosen = (
+        DEFAULT_LIMITS if limits == "default" else (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit())
+    )
+    servo = ImageServo(ROBOT, CAMERA, Scripted(answer), target=PIXELS + 5.0, limits=chosen)
+    for _ in range(2):  # a second period starts from the velocity the first one left
+        try:
+            out = servo.step(Q, PIXELS, dt=0.01, deadline=None)
+        except SolverError:
+            assert isinstance(answer, SolverError)  # qpservo's own typed errors pass through
+            return
+        dq = out.step.dq
+        assert isinstance(dq, np.ndarray) and dq.dtype == np.float64 and dq.shape == (7,)
+        assert np.isfinite(dq).all()
+        assert out.bounds.contains(dq, tol=0.0), (out.step.status, out.step.message)
+        assert out.step.fallback == (out.step.status in (StepStatus.FALLBACK, StepStatus.DEADLINE))
+        if out.step.status in (StepStatus.FALLBACK, StepStatus.PROJECTED):
+            assert out.step.message.startswith("solver scripted")
+        assert np.isfinite(servo.v_prev).all()

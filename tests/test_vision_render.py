@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from qpservo.camera import Camera
 from qpservo.errors import DepthError, ShapeError
@@ -292,3 +294,21 @@ def test_a_blur_too_wide_and_an_out_image_opencv_cannot_draw_into_are_named() ->
         render_view(cam, np.eye(4), T, blur_sigma=MAX_BLUR * 2)  # OpenCV's cost grows with it: 35 s at 1000
     with pytest.raises(ShapeError, match="C-contiguous"):
         render_view(cam, np.eye(4), T, out=np.zeros((768, 2048, 3), np.uint8)[:, ::2])
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(
+    value=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True), st.integers(-(10**400), 10**400), st.text(max_size=3), st.none()
+    )
+)
+def test_check_blur_accepts_zero_to_max_blur_and_names_everything_else(value: object) -> None:
+    from qpservo.errors import NonFiniteError, RangeError
+    from qpservo.vision.render import MAX_BLUR, check_blur
+
+    try:
+        sigma = check_blur(value)  # type: ignore[arg-type]
+    except (RangeError, NonFiniteError, ShapeError) as exc:
+        assert "blur_sigma" in str(exc)
+        return
+    assert isinstance(sigma, float) and 0.0 <= sigma <= MAX_BLUR
