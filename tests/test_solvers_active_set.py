@@ -30,6 +30,15 @@ def reference(Z: np.ndarray, dU: np.ndarray, lb: np.ndarray, ub: np.ndarray, rho
     return bvls(np.vstack((Z, np.sqrt(rho) * np.eye(N))), np.concatenate((dU, np.zeros(N))), lb, ub)
 
 
+def cutting_rows(seed: int, k: int):  # type: ignore[no-untyped-def]
+    """A two-row task with ``k`` random rows ``G dq <= h`` that every one cut the box optimum off."""
+    Z, dU, lb, ub, rho = problem(seed, rows=2, width=0.05, rho_rel=1e-7)
+    rng = np.random.default_rng(seed)
+    G = rng.normal(size=(k, N))
+    h = G @ reference(Z, dU, lb, ub, rho) - rng.uniform(0.001, 0.01, size=k)
+    return Z, dU, lb, ub, rho, G, h
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10_000), rows=st.sampled_from([2, 6]))
 def test_the_true_active_set_verifies_and_wrong_ones_do_not(seed: int, rows: int) -> None:
@@ -77,11 +86,8 @@ def test_rows_in_the_working_set_give_the_exact_optimum(soft: bool) -> None:
     """Rows that bind: G dq <= h with h below the unconstrained answer; against quadprog."""
     checked = 0
     for seed in range(30):
-        Z, dU, lb, ub, rho = problem(seed, rows=2, width=0.05, rho_rel=1e-7)
-        rng = np.random.default_rng(seed)
-        G = rng.normal(size=(3, N))
-        free = reference(Z, dU, lb, ub, rho)
-        h = G @ free - rng.uniform(0.001, 0.01, size=3)  # every row cuts the box optimum off
+        Z, dU, lb, ub, rho, G, h = cutting_rows(seed, 3)
+        rng = np.random.default_rng(seed + 1)
         row = LinearInequality(G, h, soft, 50.0)
         p = assemble(Z, dU, Bounds(lb, ub), (row,), (), rho)
         if soft:
@@ -135,3 +141,51 @@ def test_the_polish_never_certifies_a_worse_point_than_quadprogs(backend: str, p
         assert gap < 1e-4, step.message  # the backend's own accuracy, unverified and said so
     else:
         assert step.fallback and step.message
+
+
+@pytest.mark.parametrize("copies", ["repeated", "parallel"])
+def test_polish_starts_from_independent_rows_when_the_active_rows_are_dependent(copies: str) -> None:
+    """Rows that bind at the optimum, each given twice (the same row, or a multiple of it): the
+    working set read off the optimum holds dependent rows, whose equality-constrained solve has no
+    unique answer. The polish starts from an independent subset (once it gave up: ``None``)."""
+    checked = 0
+    for seed in range(20):
+        Z, dU, lb, ub, rho, G, h = cutting_rows(seed, 2)
+        try:
+            dq_ref, _ = quadprog_step(Z, dU, rho, lb, ub, G=G, h=h)
+        except ValueError:
+            continue  # infeasible rows for this seed
+        factor = 1.0 if copies == "repeated" else 3.0
+        rows = LinearInequality(np.vstack((G, factor * G)), np.concatenate((h, factor * h)), False, 1.0)
+        p = assemble(Z, dU, Bounds(lb, ub), (rows,), (), rho)
+        solution = polish(p, dq_ref)
+        assert solution is not None, seed
+        np.testing.assert_allclose(solution.x, dq_ref, atol=1e-7)
+        assert ((solution.x >= lb) & (solution.x <= ub)).all()
+        checked += 1
+    assert checked >= 8
+
+
+@pytest.mark.parametrize("pid", [11294, 25417, 30496, 36465, 38284])
+def test_the_campaigns_dependent_row_problems_are_solved_exactly(pid: int) -> None:
+    """Problems of the reliability campaign (seed 0) whose backend answer held dependent rows (and
+    a row added while polishing was spanned by the working set's): they ended ``projected``, up to
+    8.5e3 times the optimum's objective above it. Now they end in the verified optimum."""
+    import logging
+
+    from benchmarks.fuzz_problems import reference, stated_objective
+    from benchmarks.fuzz_solvers import problem_of
+    from qpservo import QP, StepStatus
+    from qpservo.solvers import regularization_weight
+
+    logging.getLogger("qpservo").setLevel(logging.ERROR)
+    p, _ = problem_of(0, pid)
+    solver = QP("daqp")
+    step = solver.solve(p.Z, p.dU, p.bounds, constraints=p.constraints, terms=p.terms)
+    rho = regularization_weight(p.Z, solver.regularization)
+    ref = reference(p, rho)
+    assert ref.feasible and ref.dq is not None
+    gap = (stated_objective(p, rho, step.dq) - ref.objective) / max(0.5 * float(p.dU @ p.dU), abs(ref.objective))
+    assert step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED), step.message
+    assert gap < 1e-9
+    assert p.bounds.contains(step.dq, tol=0.0)

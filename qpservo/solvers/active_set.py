@@ -27,6 +27,7 @@ nothing. From a backend's (approximately feasible) answer, `polish` runs primal 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -262,6 +263,29 @@ def _stacked(
     return x[:k] if info == 0 else None
 
 
+def _independent_rows(p: LeastSquaresQP, state: Sequence[int], rows: Sequence[int]) -> list[int]:
+    """The largest prefix-greedy subset of ``rows`` whose restriction to the free variables has full
+    row rank (each row kept if it adds a direction the kept ones do not span, to 1e-10 relative)."""
+    assert p.G is not None
+    free = [i for i, s in enumerate(state) if not s]
+    kept: list[int] = []
+    basis = np.zeros((0, len(free)))
+    for j in rows:
+        g = p.G[j, free]
+        size = float(np.abs(g).max()) if g.shape[0] else 0.0
+        if not size > 0.0 or len(kept) >= len(free):
+            continue
+        u = g / size
+        if basis.shape[0]:
+            u = u - basis.T @ (basis @ u)
+            u = u - basis.T @ (basis @ u)  # twice: Gram-Schmidt loses orthogonality once
+        norm = float(np.sqrt(u @ u))
+        if norm > 1e-10:
+            kept.append(j)
+            basis = np.vstack((basis, u / norm))
+    return kept
+
+
 def solve_working_set(p: LeastSquaresQP, ws: WorkingSet) -> FloatArray | None:
     """The minimiser of ``p`` with the working set's constraints held as equalities.
 
@@ -309,7 +333,9 @@ def solve_working_set(p: LeastSquaresQP, ws: WorkingSet) -> FloatArray | None:
         G, h = p.G, p.h
         assert G is not None and h is not None
         R = list(rows)
-        if len(R) > len(free):
+        if len(R) > len(free) or (len(R) > 1 and len(_independent_rows(p, state, R)) < len(R)):
+            # Dependent rows (parallel or repeated ones): no unique multipliers, and LAPACK's
+            # equality-constrained solve of a rank-deficient system is not the minimiser.
             return None
         GR = G[R]
         B = GR[:, free]
@@ -375,18 +401,22 @@ def _wrong_slack(
 def _tolerances(p: LeastSquaresQP, xs: list[float]) -> tuple[float, float]:
     """Rounding scales of the gradient: ``(multiplier tolerance, stationarity tolerance)``.
 
-    Rounding in the gradient is about eps ‖A‖ (‖A‖ ‖x‖ + ‖b‖) (plus the diagonal and linear
-    terms): a few times that tells a wrong-sign multiplier from noise, even along directions whose
-    curvature is only ρ. Stationarity of the free variables is checked far more loosely: the dual
-    Cholesky solve squares the condition number, and a gradient that small changes the objective
-    only in the second order.
+    Rounding in the gradient ``g_i = A_iᵀ(A x − b) + w_i x_i + c_i`` is about
+    ``eps (|A_i|ᵀ(|A| |x| + |b|) + |w_i x_i| + |c_i|)``; the largest of these over the variables
+    sets the scale (with absolute values, so a large step on a joint whose column is small does not
+    inflate it: a norm bound ‖A‖² max|x| was 1e5 times too loose on a badly scaled problem, and
+    certified a bound with a wrong-signed multiplier). A few times it tells a wrong-sign multiplier
+    from noise, even along directions whose curvature is only ρ. Stationarity of the free variables
+    is checked far more loosely: the dual Cholesky solve squares the condition number, and a
+    gradient that small changes the objective only in the second order.
     """
-    an2 = p.scale * p.A.shape[1]
-    xmax = max(max(xs), -min(xs), 0.0)
-    bn = math.sqrt(an2 * float(p.b @ p.b))
-    wmax = p.w if isinstance(p.w, float) else float(p.w.max())
-    cmax = 0.0 if p.c is None else float(np.abs(p.c).max())
-    size = an2 * xmax + bn + wmax * xmax + cmax
+    x = np.abs(np.asarray(xs))
+    absA = np.abs(p.A)
+    size_v = absA.T @ (absA @ x + np.abs(p.b))
+    size_v += np.abs(p.w * x)
+    if p.c is not None:
+        size_v += np.abs(p.c)
+    size = float(size_v.max())
     return 1e-15 * size + 1e-300, 1e-8 * size + 1e-300
 
 
@@ -584,6 +614,31 @@ def working_set_of(p: LeastSquaresQP, x: FloatArray, *, tol: float | None = None
     return WorkingSet(tuple(state), rows)
 
 
+#: Free-variable gradient, in multiples of the multiplier tolerance, above which the polish refines
+#: a working set's solve before reading its multipliers.
+REFINE_NOISE = 1e3
+
+
+def _refined(p: LeastSquaresQP, ws: WorkingSet, x: FloatArray) -> FloatArray:
+    """``x``, a working set's minimiser, after one step of iterative refinement (or ``x`` itself if
+    the correction fails).
+
+    On a badly scaled problem (``|Z|`` ~1e7 beside a slack weight ~1e-2) the working set's solve
+    leaves a gradient far above rounding on its free variables, which the loose stationarity check
+    lets pass (a 0.4 % worse objective was certified so). The correction solves the same working
+    set for the shifted problem ``x + d`` (residual ``b − A x``, linear term ``c + w x``, box and rows
+    moved by ``x``), whose right-hand sides are the errors left: it gains the accuracy the first
+    solve lost to their size."""
+    res = p.b - p.A @ x
+    c = p.w * x if p.c is None else p.c + p.w * x
+    h = None if p.G is None or p.h is None else p.h - p.G @ x
+    shifted = p._replace(b=res, c=c, lb=p.lb - x, ub=p.ub - x, h=h, box=None)
+    d = solve_working_set(shifted, ws)
+    if d is None or not math.isfinite(float(d.sum())):
+        return x
+    return x + d
+
+
 def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) -> Solution | None:
     """The exact optimum by primal active-set iterations warm-started from an approximate answer.
 
@@ -623,8 +678,18 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
         if s:
             xs[i] = hi[i] if s > 0 else lo[i]
     limit = max_iter if max_iter is not None else 4 * (nx + nrows) + 2
-    for _ in range(limit):
+    for iteration in range(limit):
         t = solve_working_set(p, WorkingSet(tuple(state), tuple(rows)))
+        if t is None and not iteration and rows:
+            # The rows read off the start are dependent (parallel or repeated rows, or more than the
+            # free variables): start from an independent subset of them, or from none. Any subset of
+            # the constraints active at a feasible start is a valid working set; the others are
+            # added back where they block.
+            rows = _independent_rows(p, state, rows)
+            t = solve_working_set(p, WorkingSet(tuple(state), tuple(rows)))
+            if t is None and rows:
+                rows = []
+                t = solve_working_set(p, WorkingSet(tuple(state), ()))
         if t is None:
             return None
         tl = t.tolist()
@@ -645,13 +710,18 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
             xa = np.array(xs)
             direction = t - xa
             Gd = (G @ direction).tolist()
+            # A row the working set's rows span has G d = 0 along their null space: rounding leaves
+            # it a tiny positive G d that would add it as a (dependent, unsolvable) blocking row.
+            noise = (1e-12 * (np.abs(G) @ np.abs(direction))).tolist()
             gap = (h - G @ xa).tolist()
             active = set(rows)
             for j in range(nrows):
-                if j in active or Gd[j] <= 0.0:
+                if j in active or Gd[j] <= noise[j]:
                     continue
                 frac = max(gap[j], 0.0) / Gd[j]
-                if frac < alpha:
+                if frac < alpha and (not rows or len(_independent_rows(p, state, [*rows, j])) > len(rows)):
+                    # (A row the working set's rows span is constant on their affine set, where it
+                    # held at the start: it cannot block, whatever rounding says of G d.)
                     alpha, block, block_row = frac, -1, j
         if block >= 0 or block_row >= 0:
             a = min(max(alpha, 0.0), 1.0)
@@ -665,25 +735,32 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
                 rows = sorted({*rows, block_row})
             continue
         xs = [min(max(v, lo[i]), hi[i]) if not state[i] else v for i, v in enumerate(tl)]
-        xa = np.array(xs)
-        _, g = _gradient(p, xa)
-        mtol, stol = _tolerances(p, xs)
-        lam_wrong, lam_row = mtol, -1
-        if rows:
-            assert G is not None
-            free = [i for i in range(nx) if not state[i]]
-            GR = G[rows]
-            lam = np.asarray(np.linalg.lstsq(GR[:, free].T, -g[free], rcond=None)[0], dtype=np.float64)
-            g = g + GR.T @ lam
-            # A row's multiplier times its row's norm is a gradient component: compared with the
-            # bounds' multipliers and their tolerance in the same units (a bare multiplier of a row
-            # of norm 1e3 within mtol was taken for noise, and a wrong-signed row kept).
-            scaled = lam * np.sqrt((GR * GR).sum(axis=1))
-            for k, v in enumerate(scaled.tolist()):
-                if -v > lam_wrong:
-                    lam_wrong, lam_row = -v, rows[k]
-        gl = g.tolist()
-        noise = max((abs(gl[i]) for i in range(nx) if not state[i]), default=0.0)
+        for attempt in (0, 1):
+            xa = np.array(xs)
+            _, g = _gradient(p, xa)
+            mtol, stol = _tolerances(p, xs)
+            lam_wrong, lam_row = mtol, -1
+            if rows:
+                assert G is not None
+                free = [i for i in range(nx) if not state[i]]
+                GR = G[rows]
+                lam = np.asarray(np.linalg.lstsq(GR[:, free].T, -g[free], rcond=None)[0], dtype=np.float64)
+                g = g + GR.T @ lam
+                # A row's multiplier times its row's norm is a gradient component: compared with the
+                # bounds' multipliers and their tolerance in the same units (a bare multiplier of a row
+                # of norm 1e3 within mtol was taken for noise, and a wrong-signed row kept).
+                scaled = lam * np.sqrt((GR * GR).sum(axis=1))
+                for k, v in enumerate(scaled.tolist()):
+                    if -v > lam_wrong:
+                        lam_wrong, lam_row = -v, rows[k]
+            gl = g.tolist()
+            noise = max((abs(gl[i]) for i in range(nx) if not state[i]), default=0.0)
+            if attempt or noise <= REFINE_NOISE * mtol:
+                break
+            # The working set's solve left its free variables a gradient far above rounding (a
+            # badly scaled problem): one step of iterative refinement, then the checks again.
+            refined = _refined(p, WorkingSet(tuple(state), tuple(rows)), xa).tolist()
+            xs = [min(max(v, lo[i]), hi[i]) if not state[i] else v for i, v in enumerate(refined)]
         if noise > stol:
             # The working set's solve is not stationary on its free variables (an ill-conditioned or
             # inconsistent set of rows): its multipliers mean nothing, and a tolerance widened by that
