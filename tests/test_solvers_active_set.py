@@ -190,3 +190,26 @@ def test_the_campaigns_dependent_row_problems_are_solved_exactly(pid: int) -> No
     assert step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED), step.message
     assert gap < 1e-9
     assert p.bounds.contains(step.dq, tol=0.0)
+
+
+def test_of_two_parallel_rows_the_polish_keeps_the_tighter() -> None:
+    """A row and a multiple of it with a slightly smaller offset (the tighter one), both within the
+    near-active band at the optimum: the working set keeps the tighter, so the answer breaks neither
+    (keeping the first would put the answer 1e-9 past the second, and the polish never returns a
+    point that breaks a row it left out)."""
+    checked = 0
+    for seed in range(20):
+        Z, dU, lb, ub, rho, G, h = cutting_rows(seed, 1)
+        tighter = (3.0 * G, 3.0 * h - 3e-9)
+        try:
+            dq_ref, _ = quadprog_step(Z, dU, rho, lb, ub, G=tighter[0], h=tighter[1])
+        except ValueError:
+            continue
+        rows = LinearInequality(np.vstack((G, tighter[0])), np.concatenate((h, tighter[1])), False, 1.0)
+        p = assemble(Z, dU, Bounds(lb, ub), (rows,), (), rho)
+        solution = polish(p, dq_ref)
+        assert solution is not None, seed
+        assert (rows.G @ solution.x - rows.h).max() <= 1e-12
+        np.testing.assert_allclose(solution.x, dq_ref, atol=1e-7)
+        checked += 1
+    assert checked >= 8

@@ -36,10 +36,21 @@ from scipy.linalg.lapack import dgels, dgglse, dpocon, dposv
 from .._validation import FloatArray
 from .problem import LeastSquaresQP
 
-__all__ = ["Solution", "WorkingSet", "polish", "release_test", "solve_working_set", "try_working_set", "working_set_of"]
+__all__ = [
+    "ROW_TOL",
+    "Solution",
+    "WorkingSet",
+    "polish",
+    "release_test",
+    "solve_working_set",
+    "try_working_set",
+    "working_set_of",
+]
 
 #: Distance [rad] (or row units) within which a variable or row counts as on its bound.
 ACTIVE_TOL = 1e-9
+#: How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``.
+ROW_TOL = 1e-7
 
 
 class WorkingSet(NamedTuple):
@@ -685,7 +696,13 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
             # free variables): start from an independent subset of them, or from none. Any subset of
             # the constraints active at a feasible start is a valid working set; the others are
             # added back where they block.
-            rows = _independent_rows(p, state, rows)
+            # Tightest first (most violated, relative to its scale): of two parallel rows the one
+            # kept then implies the other.
+            assert G is not None and h is not None
+            xa = np.array(xs)
+            tight = (G[rows] @ xa - h[rows]) / (np.abs(G[rows]) @ np.abs(xa) + np.abs(h[rows]) + 1e-300)
+            order = [rows[k] for k in np.argsort(-tight, kind="stable").tolist()]
+            rows = sorted(_independent_rows(p, state, order))
             t = solve_working_set(p, WorkingSet(tuple(state), tuple(rows)))
             if t is None and rows:
                 rows = []
@@ -781,6 +798,12 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
             ambiguous = [i for i in range(nx) if state[i] and abs(gl[i]) <= 1e6 * mtol]
             worst = release_test(p, xs, state, ambiguous) if ambiguous else -1
         if worst < 0:
+            if G is not None and h is not None and nrows:
+                gap = G @ xa - h
+                if float((gap / (np.abs(G) @ np.abs(xa) + np.abs(h) + 1e-300)).max()) > ROW_TOL:
+                    # The start broke a row the working set left out (a backend's answer that failed,
+                    # outside the rows): the iterations keep feasibility, they cannot restore it.
+                    return None
             res, _ = _gradient(p, xa)
             return Solution(xa, WorkingSet(tuple(state), tuple(rows)), _task_error(p, res))
         state[worst] = 0

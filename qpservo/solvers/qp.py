@@ -49,7 +49,7 @@ import numpy as np
 from .._validation import FloatArray, as_finite_float, positive_float
 from ..bounds import Bounds
 from ..errors import RangeError, SolverError, UnknownBackendError
-from .active_set import Solution, WorkingSet, polish, try_working_set, working_set_of
+from .active_set import ROW_TOL, Solution, WorkingSet, polish, try_working_set, working_set_of
 from .backends import QPBackend, make_backend
 from .backends.base import as_answer
 from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step, task_objective
@@ -133,10 +133,6 @@ def _broken(p: LeastSquaresQP, x: FloatArray) -> tuple[str, float]:
     if worst > ROW_TOL:
         return f"a row is broken by {worst:.3g} of its scale", out
     return "", out
-
-
-#: How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``.
-ROW_TOL = 1e-7
 
 
 def _row_excess(p: LeastSquaresQP, x: FloatArray) -> float:
