@@ -275,8 +275,9 @@ def _stacked(
 
 
 def _independent_rows(p: LeastSquaresQP, state: Sequence[int], rows: Sequence[int]) -> list[int]:
-    """The largest prefix-greedy subset of ``rows`` whose restriction to the free variables has full
-    row rank (each row kept if it adds a direction the kept ones do not span, to 1e-10 relative)."""
+    """The rows of ``rows``, taken greedily in their order, whose restriction to the free variables
+    has full row rank: each is kept if it adds a direction the kept ones do not span (to 1e-10 of
+    its size)."""
     assert p.G is not None
     free = [i for i, s in enumerate(state) if not s]
     kept: list[int] = []
@@ -693,11 +694,10 @@ def polish(p: LeastSquaresQP, x0: FloatArray, *, max_iter: int | None = None) ->
         t = solve_working_set(p, WorkingSet(tuple(state), tuple(rows)))
         if t is None and not iteration and rows:
             # The rows read off the start are dependent (parallel or repeated rows, or more than the
-            # free variables): start from an independent subset of them, or from none. Any subset of
-            # the constraints active at a feasible start is a valid working set; the others are
-            # added back where they block.
-            # Tightest first (most violated, relative to its scale): of two parallel rows the one
-            # kept then implies the other.
+            # free variables): start from an independent subset of them, tightest first (most
+            # violated relative to its scale, so of two parallel rows the one kept implies the
+            # other), or from none. Any subset of the constraints active at a feasible start is a
+            # valid working set; the others are added back where they block.
             assert G is not None and h is not None
             xa = np.array(xs)
             tight = (G[rows] @ xa - h[rows]) / (np.abs(G[rows]) @ np.abs(xa) + np.abs(h[rows]) + 1e-300)
