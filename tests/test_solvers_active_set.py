@@ -213,3 +213,51 @@ def test_of_two_parallel_rows_the_polish_keeps_the_tighter() -> None:
         np.testing.assert_allclose(solution.x, dq_ref, atol=1e-7)
         checked += 1
     assert checked >= 8
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 100_000),
+    backend=st.sampled_from(["daqp", "proxqp", "osqp"]),
+    copies=st.integers(1, 3),
+    scale_exp=st.integers(-2, 6),
+)
+def test_rows_given_several_times_give_the_verified_optimum(
+    seed: int, backend: str, copies: int, scale_exp: int
+) -> None:
+    """Binding rows, each repeated with random positive multiples and offsets a hair apart, on a
+    task scaled by 10^k: on daqp the step is the verified optimum (the dependent rows once left the
+    polish without a start, and the backend's answer went out ``projected``); on any backend a step
+    that says it is the optimum is within 1e-9 of quadprog's objective and keeps every row, and
+    every step keeps its box."""
+    import logging
+
+    from qpservo import QP, StepStatus
+
+    logging.getLogger("qpservo").setLevel(logging.ERROR)
+    Z, dU, lb, ub, rho, G, h = cutting_rows(seed % 1000, 2)
+    Z = Z * 10.0**scale_exp
+    rho = rho * 100.0**scale_exp
+    rng = np.random.default_rng(seed)
+    blocks, offsets = [G], [h]
+    for _ in range(copies):
+        factor = rng.uniform(0.1, 10.0, size=(2, 1))
+        blocks.append(factor * G)
+        offsets.append(factor[:, 0] * h + rng.uniform(0.0, 1e-9, size=2))
+    Gs, hs = np.vstack(blocks), np.concatenate(offsets)
+    try:
+        dq_ref, _ = quadprog_step(Z, dU, rho, lb, ub, G=G, h=h)  # the copies are looser: same optimum
+    except ValueError:
+        return  # infeasible rows
+    solver = QP(backend, regularization=rho / (float(np.sum(Z * Z)) / N))
+    step = solver.solve(Z, dU, Bounds(lb, ub), constraints=[LinearInequality(Gs, hs, False, 1.0)])
+    assert ((step.dq >= lb) & (step.dq <= ub)).all()
+    if backend == "daqp":  # exact: its answer must verify (once: projected); the others may fail, said so
+        assert step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED), step.message
+    if step.status in (StepStatus.OPTIMAL, StepStatus.POLISHED):
+
+        def f(x: np.ndarray) -> float:
+            return 0.5 * float(np.sum((Z @ x - dU) ** 2)) + 0.5 * rho * float(x @ x)
+
+        assert f(step.dq) <= f(dq_ref) + 1e-9 * max(abs(f(dq_ref)), 0.5 * float(dU @ dU)), step.message
+        assert (Gs @ step.dq - hs).max() <= 1e-7 * (np.abs(Gs) @ np.abs(step.dq) + np.abs(hs)).max()
