@@ -49,8 +49,8 @@ __all__ = [
 
 #: Distance [rad] (or row units) within which a variable or row counts as on its bound.
 ACTIVE_TOL = 1e-9
-#: How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``.
 ROW_TOL = 1e-7
+"""How far past a row an answer may be, relative to the row's scale ``|G_i| |x| + |h_i|``."""
 
 
 class WorkingSet(NamedTuple):
