@@ -109,16 +109,17 @@ def test_rows_in_the_working_set_give_the_exact_optimum(soft: bool) -> None:
 
 
 @pytest.mark.parametrize("backend", ["daqp", "proxqp", "osqp"])
-@pytest.mark.parametrize("pid", [567, 1139, 2023, 7117, 7960, 22348, 24328, 41825])
+@pytest.mark.parametrize("pid", [567, 1139, 2023, 7117, 7960, 20684, 22348, 24328, 34864, 41825])
 def test_the_polish_never_certifies_a_worse_point_than_quadprogs(backend: str, pid: int) -> None:
     """Problems of the reliability campaign (seed 0) with hard and soft rows, where the polish once
     returned a point 0.2 % to 27× worse than quadprog's (all of them feasible) as ``optimal``: it
     compared the rows' bare multipliers with a tolerance in gradient units, and widened its tolerance
     by a working set's non-stationary solve; and (22348, soft rows, |Z| 3e7) it kept a slack at 0 whose
-    multiplier it compared with a tolerance scaled by ‖A‖ (3e14); and (24328 on ProxQP, 41825 on
-    daqp) the gradient's rounding scale ‖A‖² max|x| over joints and slacks hid a wrong-signed
-    multiplier. Now a step that says it is the optimum is within rounding of quadprog's; one that
-    cannot be certified says so (a backend's projected answer, or the safe step)."""
+    multiplier it compared with a tolerance scaled by ‖A‖ (3e14); (24328 on ProxQP, 41825 on daqp,
+    34864) the gradient's rounding scale ‖A‖² max|x| over joints and slacks hid a wrong-signed
+    multiplier; and (20684) a working set's inaccurate solve did, until it was refined. Now a step
+    that says it is the optimum is within rounding of quadprog's; one that cannot be certified says
+    so (a backend's projected answer, or the safe step)."""
     import logging
 
     from benchmarks.fuzz_problems import reference, stated_objective
