@@ -269,7 +269,7 @@ def motion_time(dt: float, tau: float = 0.0) -> float:
     TimingError
         If ``dt <= 0``, ``tau < 0`` or ``dt − tau < MIN_SPAN`` (or either is not a finite number).
     """
-    if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf and dt - tau >= MIN_SPAN:
+    if type(dt) is float and type(tau) is float and tau >= 0.0 and dt - tau >= MIN_SPAN and dt < math.inf:
         return dt - tau
     d = as_finite_float(dt, "dt", units="s")
     t = as_finite_float(tau, "tau", units="s")

@@ -331,7 +331,7 @@ class ImageServo:
             Naming the argument that is wrong.
         """
         t0 = time.perf_counter()
-        if type(dt) is float and type(tau) is float and 0.0 <= tau < dt < math.inf and dt - tau >= MIN_SPAN:
+        if type(dt) is float and type(tau) is float and tau >= 0.0 and dt - tau >= MIN_SPAN and dt < math.inf:
             span = dt - tau
         else:
             span = motion_time(dt, tau)

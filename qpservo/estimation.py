@@ -75,6 +75,14 @@ MAX_NOISE = 1e6
 """The largest noise a filter accepts [px, 1/m]: a million pixels is a thousand images; beyond, the
 filters' variances and gains leave the range where their arithmetic holds."""
 
+
+def _check_noise_ceiling(noises: tuple[tuple[str, float], ...], units: str) -> None:
+    """A `RangeError` naming the first of the ``(name, value)`` noises above `MAX_NOISE`."""
+    for name, value in noises:
+        if value > MAX_NOISE:
+            raise RangeError(f"{name}: expected a standard deviation of at most {MAX_NOISE:g}{units}, got {value}")
+
+
 _GATE = 16.0  # χ² with 2 degrees of freedom: beyond 4σ an innovation is a change of the target's motion
 
 
@@ -214,9 +222,9 @@ class ConstantVelocityKalman:
             measurement_noise, "measurement_noise", what="a standard deviation", units="px"
         )
         self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
-        for name, value in (("process_noise", self.process_noise), ("measurement_noise", self.measurement_noise)):
-            if value > MAX_NOISE:
-                raise RangeError(f"{name}: expected a standard deviation of at most {MAX_NOISE:g} px, got {value}")
+        _check_noise_ceiling(
+            (("process_noise", self.process_noise), ("measurement_noise", self.measurement_noise)), " px"
+        )
         q = self.process_noise**2
         self._Q = (0.25 * q, 0.5 * q, q)  # the white-acceleration process noise, [[¼, ½], [½, 1]] q²
         self._R = self.measurement_noise**2
@@ -383,13 +391,14 @@ class DepthEstimator:
         self.measurement_noise = positive_float(
             measurement_noise, "measurement_noise", what="a standard deviation", units="px"
         )
-        for name, value in (
-            ("depth_noise", self.depth_noise),
-            ("motion_noise", self.motion_noise),
-            ("measurement_noise", self.measurement_noise),
-        ):
-            if value > MAX_NOISE:
-                raise RangeError(f"{name}: expected a standard deviation of at most {MAX_NOISE:g}, got {value}")
+        _check_noise_ceiling(
+            (
+                ("depth_noise", self.depth_noise),
+                ("motion_noise", self.motion_noise),
+                ("measurement_noise", self.measurement_noise),
+            ),
+            "",
+        )
         self.jump_variance = 1e4  # [px²]: the target's motion after a surprise is unknown (±100 px/period)
         self.min_depth = positive_float(min_depth, "min_depth", what="a depth", units="m")
         self.max_depth = positive_float(max_depth, "max_depth", what="a depth", units="m")
