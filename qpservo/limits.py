@@ -423,7 +423,9 @@ def _braking_bound(d: float, a: float, dt: float, span: float, A: float, half: f
         return 0.0
     x = (math.sqrt(beta * beta + 4.0 * half * d) - beta) / (2.0 * half)
     if not x < _BRAKING_PERIODS:  # also NaN or inf
-        v = a * (math.sqrt(span * span + 2.0 * d / a) - span)
+        # v = a (√(span² + 2d/a) − span), written without the cancellation that form suffers when
+        # 2d/a is small beside span² (it put v 2e-6 above the bound, d = 1e141, a = 1e143, dt = 6e5).
+        v = 2.0 * d / (math.sqrt(span * span + 2.0 * d / a) + span)
         return v if math.isfinite(v) else 0.0
     m = max(math.floor(x), 0)
     for _ in range(4):

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from reference import bvls, quadprog_step
 
@@ -716,6 +716,7 @@ def _stopping_distance_closed(v: float, accel: float, dt: float, span: float) ->
     dt=st.floats(1e-9, 1e6),
     ratio=st.floats(0.0, 0.999),
 )
+@example(exp_d=141.0, exp_a=143.0, dt=600696.0, ratio=0.0)  # the integral bound's cancellation (2e-6 over)
 def test_braking_velocity_is_safe_at_the_ends_of_float_range(
     exp_d: float, exp_a: float, dt: float, ratio: float
 ) -> None:
