@@ -9,16 +9,22 @@ the one-step QP).
 
 The variables are the step changes ``Δ_j = dq_j − dq_{j−1}`` (``dq_{−1}`` the last period's step), so
 that the acceleration limits, the constraints that bind most on a real arm, are simple bounds: the
-condensed problem has ``n N`` variables, a dense least-squares matrix ``(2M N, n N)``, and rows only
-where a velocity, position or braking limit can bind within the horizon (most periods: none).
+condensed problem has ``n·moves`` variables (move blocking, below; ``n N`` with one move per stage),
+a dense least-squares matrix ``(2M N, n·moves)``, and rows only where a velocity, position or braking
+limit can bind within the horizon (about half the periods of the benchmark's acceleration runs).
 The first stage carries the servo's own box (every limit, exactly, braking included) and its rows
 (the field of view); later stages carry the velocity box, the acceleration box, the position limits
 and, with braking, a linear inner bound of the viability condition ``v <= sqrt(2 a d)`` (the chord
 through zero and the largest distance the horizon can reach). Optionally, later stages keep the
 predicted pixels in the image too (soft rows).
 
-The problem is solved by `qpservo.solvers.QP` (so every backend, the exact active-set polish and the
-safe fallbacks apply), warm-started from the last period's solution shifted by one stage.
+The problem goes straight to the backend (any `QPBackend`: daqp, ProxQP, OSQP or a qpsolvers
+name), warm-started from the last period's solution shifted by one stage (daqp warm-starts from its
+own last active set instead). It is not run through `qpservo.solvers.QP`'s exact active-set
+verification: the plan is an exact backend's optimum (daqp's) or an approximate one's (OSQP's,
+ProxQP's), as the backend returns it. The applied step is clipped into the servo's box, so it
+keeps every limit whatever the backend returns, and any failure ends in the clipped least-norm step
+of the one-step task, as its status says.
 """
 
 from __future__ import annotations
