@@ -7,13 +7,21 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from reference import bvls, stacked
+from reference import bvls, quadprog_step, stacked
 
 from qpservo import pa10, pa10_camera
 from qpservo.errors import JointLimitError, NonFiniteError, RangeError, ShapeError
-from qpservo.limits import PositionLimit, VelocityLimit, bounds_from_limits, make_context
+from qpservo.limits import (
+    AccelerationLimit,
+    FieldOfView,
+    JointDamper,
+    PositionLimit,
+    VelocityLimit,
+    bounds_from_limits,
+    make_context,
+)
 from qpservo.solvers import QP, regularization_weight
-from qpservo.solvers.problem import mean_diagonal
+from qpservo.solvers.problem import QuadraticTerm, mean_diagonal
 from qpservo.task import image_task
 from qpservo.terms import Posture, null_space_basis
 
@@ -100,6 +108,76 @@ def test_posture_optimum_matches_bvls(backend: str, points: int) -> None:
         rho = regularization_weight(ctx.Z, 1e-9)
         A, b = stacked(ctx.Z, dU, rho, [(term.P, term.r)])
         np.testing.assert_allclose(step.dq, bvls(A, b, bounds.lb, bounds.ub), atol=1e-6)
+
+
+def _objective(
+    Z: np.ndarray, dU: np.ndarray, rho: float, term: QuadraticTerm, weight: float, dq: np.ndarray, slack: float
+) -> float:
+    """The step QP's objective with one term and one soft row set: ½‖Z dq − dU‖² + ½ρ‖dq‖² +
+    ½ dqᵀP dq + rᵀdq + ½ weight σ²."""
+    P = term.P if term.P.ndim == 2 else np.diag(term.P)
+    task = 0.5 * float(np.sum((Z @ dq - dU) ** 2)) + 0.5 * rho * float(dq @ dq)
+    return task + 0.5 * float(dq @ P @ dq) + float(term.r @ dq) + 0.5 * weight * slack**2
+
+
+@pytest.mark.parametrize("backend", ["daqp", "proxqp", "osqp"])
+@pytest.mark.parametrize("soft", [True, False], ids=["soft", "hard"])
+def test_posture_with_every_limit_and_field_of_view_rows_matches_quadprog(backend: str, soft: bool) -> None:
+    """The posture term together with every built-in limit: the velocity, braking position,
+    acceleration and damper boxes and the field of view's rows (which bind: the task asks for a
+    large motion toward a corner), against quadprog on the same objective.
+
+    The objective is compared (within 1e-9 relative, the QP's promise), not the step: with the
+    posture's null-space pull and the rows, the optimum can be flat along a direction, where
+    quadprog's own answer lies 2.7e-8 of the objective above the QP's and 3e-4 rad away from it
+    (seed 0, hard rows)."""
+    solver = QP(backend, regularization=1e-9)
+    posture = Posture(0.1, gain=0.5)  # strong enough to move the answer (up to 0.04 rad here)
+    posture.check(ROBOT, CAMERA)
+    fov = FieldOfView(margin=10.0, soft=soft, weight=10.0)
+    limits = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit(), JointDamper(), fov)
+    limits = tuple(sorted(limits, key=lambda lim: -lim.priority))
+    binding = 0
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        q = np.clip(ROBOT.home + rng.normal(scale=0.05, size=N), ROBOT.q_min, ROBOT.q_max)
+        T = ROBOT.camera_pose(q)
+        # Points near the image's lower-right corner (u ≈ 990, v ≈ 715 px of 1024 × 768), the camera
+        # slow: the box holds the still step, and the rows decide how far toward the corner to go.
+        corner = np.array([[0.29, 0.2, 0.5], [0.27, 0.2, 0.5], [0.29, 0.18, 0.5]])
+        pts = corner + rng.normal(scale=0.003, size=3)
+        task = image_task(ROBOT, CAMERA, q, pts @ T[:3, :3].T + T[:3, 3], depth=0.5)
+        v_prev = rng.uniform(-0.05, 0.05, size=N) * ROBOT.v_max
+        ctx = make_context(
+            ROBOT, q, dt=0.05, v_prev=v_prev, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z
+        )
+        Z = ctx.Z
+        assert Z is not None
+        bounds, rows, _ = bounds_from_limits(limits, ctx)
+        term = posture.compute(ctx)
+        dU = np.tile([700.0, 500.0], 3)
+        step = solver.solve(Z, dU, bounds, constraints=rows, terms=[term])
+        assert step.status.value == "optimal"
+        assert bounds.contains(step.dq, tol=0.0)
+        rho = regularization_weight(Z, 1e-9)
+        (c,) = rows
+
+        if soft:
+            dq_ref, slack_ref = quadprog_step(
+                Z, dU, rho, bounds.lb, bounds.ub, soft=[(c.G, c.h, c.weight)], terms=[(term.P, term.r)]
+            )
+            reference = _objective(Z, dU, rho, term, c.weight, dq_ref, float(slack_ref[0]))
+            assert (c.G @ step.dq <= c.h + step.slack + 1e-7).all()
+            mine = _objective(Z, dU, rho, term, c.weight, step.dq, step.slack)
+        else:
+            dq_ref, _ = quadprog_step(Z, dU, rho, bounds.lb, bounds.ub, G=c.G, h=c.h, terms=[(term.P, term.r)])
+            reference = _objective(Z, dU, rho, term, 0.0, dq_ref, 0.0)
+            assert (c.G @ step.dq <= c.h + 1e-7).all()
+            mine = _objective(Z, dU, rho, term, 0.0, step.dq, 0.0)
+        assert mine <= reference + 1e-9 * abs(reference)  # the QP is no worse than quadprog
+        assert reference <= mine + 1e-7 * abs(reference)  # and quadprog close (a check of the reference)
+        binding += step.active_rows > 0
+    assert binding >= 5
 
 
 def test_posture_moves_the_null_space_and_hardly_the_image() -> None:
