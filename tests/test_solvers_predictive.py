@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -253,3 +254,39 @@ def test_one_free_move_plans_the_first_step_held_over_the_horizon() -> None:
     p = mpc.build_period(ctx, bounds, rows, limits=ACC)
     assert p.n == ROBOT.n  # one move: the applied step's change, no later ones
     assert mpc._shifted(p.nx, ROBOT.n) is not None  # the warm start of a single block
+
+
+def _arrays(problem):  # type: ignore[no-untyped-def]
+    return (problem.H, problem.f, problem.lb, problem.ub, problem.G, problem.h)
+
+
+def test_the_planner_sees_limits_that_change_between_periods() -> None:
+    """The planner keeps what it derives from the robot's limits and the servo's limits for the
+    period's timing; a new `JointLimits` on the same robot, another scale, or another limit in the
+    same list must give the problem a fresh planner builds (it gave the old one's)."""
+    robot = pa10()
+    ctx, _, _, _ = period(3)
+    ctx = dataclasses.replace(ctx, robot=robot)
+    limits = [VelocityLimit(), PositionLimit(braking=True), AccelerationLimit()]
+
+    def problem(planner: Predictive):  # type: ignore[no-untyped-def]
+        bounds, _, _ = bounds_from_limits(tuple(sorted(limits, key=lambda lim: -lim.priority)), ctx)
+        return planner.build_period(ctx, bounds, limits=limits)
+
+    mpc = Predictive()
+    last = problem(mpc)
+    changes = (
+        lambda: setattr(robot, "limits", dataclasses.replace(robot.limits, a_max=0.5 * robot.limits.a_max)),
+        lambda: setattr(limits[0], "scale", 0.5),
+        lambda: setattr(limits[2], "scale", 0.25),
+        lambda: limits.__setitem__(2, AccelerationLimit(scale=0.8)),
+    )
+    for change in changes:
+        change()
+        mine, fresh = problem(mpc), problem(Predictive())
+        for a, b in zip(_arrays(mine), _arrays(fresh), strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert any(
+            a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(_arrays(mine), _arrays(last), strict=True)
+        )
+        last = mine

@@ -258,8 +258,10 @@ class Predictive(CheckedSolver):
         self.moves = min(DEFAULT_MOVES, self.horizon) if moves == "auto" else check_moves(moves, self.horizon)
         self._structure = _Structure(self.horizon, self.decay, self.moves)
         self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
-        self._known: tuple[int, tuple[Any, Any, Any, Any]] | None = None  # the limits the planner knows
-        self._timing: tuple[Any, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] | None = None
+        # The limits the planner knows, by the ids of the servo's limits (which it holds, so that no
+        # other object can take an id); and the boxes of the last period's timing and limits.
+        self._known: tuple[tuple[int, ...], tuple[Any, Any, Any, Any], tuple[Any, ...]] | None = None
+        self._timing: tuple[tuple[Any, ...], tuple[FloatArray, FloatArray, FloatArray, FloatArray], Any] | None = None
         self._capacity = 0  # rows of the last problem (padded), and its variables
         self._total = 0
         self._grow: FloatArray = np.zeros(0)  # (N, n) j A for the cached timing (see _period_limits)
@@ -599,7 +601,18 @@ class Predictive(CheckedSolver):
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """The velocity box ``V`` and acceleration box ``A`` of a stage [rad], and the moves' box
         ``(B n,)`` for the later stages (stage 0's part to be set), cached for the period's timing."""
-        key = (id(robot), dt, span, id(velocity), id(accel))
+        # Keyed on what can change: the robot's limits and each limit's scale, and the period's
+        # timing. The ids are of objects the cache holds (``refs``), so no other object can take them.
+        joint = robot.limits
+        key = (
+            id(joint),
+            dt,
+            span,
+            id(velocity),
+            None if velocity is None else velocity.scale,
+            id(accel),
+            None if accel is None else accel.scale,
+        )
         cached = self._timing
         if cached is not None and cached[0] == key:
             return cached[1]
@@ -616,13 +629,14 @@ class Predictive(CheckedSolver):
         a_max = robot.a_max
         slope = 2.0 * a_max if math.isfinite(a_max.sum()) else None  # 2 a_max [rad/s²]
         self._braking_slope = slope
-        self._timing = (key, out)
+        self._timing = (key, out, (joint, velocity, accel))
         return out
 
     def _limits_known(self, limits: Sequence[Any]) -> tuple[Any, Any, Any, Any]:
         """The servo's velocity, acceleration, position and field-of-view limits (or None), cached."""
         known = self._known
-        if known is not None and known[0] == id(limits):
+        ids = tuple(map(id, limits))
+        if known is not None and known[0] == ids:
             return known[1]
         from ..limits import AccelerationLimit, FieldOfView, PositionLimit, VelocityLimit
 
@@ -630,7 +644,7 @@ class Predictive(CheckedSolver):
             next((lim for lim in limits if isinstance(lim, kind)), None)
             for kind in (VelocityLimit, AccelerationLimit, PositionLimit, FieldOfView)
         )
-        self._known = (id(limits), found)  # type: ignore[assignment]
+        self._known = (ids, found, tuple(limits))  # type: ignore[assignment]  # the limits held: their ids stay theirs
         return found  # type: ignore[return-value]
 
     def _limit_rows(
