@@ -127,7 +127,9 @@ class ImageServo:
     Notes
     -----
     The robot's limits and the camera's intrinsics are read here: build a new servo after changing
-    them. Assigning ``servo.solver`` takes effect at the next period.
+    them (``robot``, ``camera``, ``depth`` and ``interaction`` cannot be reassigned). Assigning
+    ``solver``, ``limits``, ``terms``, ``target`` (same shape), ``gain`` or ``feedforward`` takes
+    effect at the next period, checked as the constructor checks it.
     """
 
     def __init__(
@@ -150,18 +152,19 @@ class ImageServo:
             raise ShapeError(f"robot: expected a qpservo.Robot, got {type(robot).__name__}")
         if not isinstance(camera, Camera):
             raise ShapeError(f"camera: expected a qpservo.Camera, got {type(camera).__name__}")
-        self.robot = robot
-        self.camera = camera
-        self.target = as_float_array(target, "target", (None, 2), units="[px]").copy()
-        if self.target.shape[0] == 0:
+        self._robot = robot
+        self._camera = camera
+        goal = as_float_array(target, "target", (None, 2), units="[px]").copy()
+        if goal.shape[0] == 0:
             raise ShapeError("target: expected at least one point, shape (N, 2) [px] with N >= 1")
-        self.target.flags.writeable = False
+        goal.flags.writeable = False
+        self._target: FloatArray = goal
         self.solver = solver
-        self.gain = positive_float(gain, "gain", what="a gain")
+        self.gain = gain
         self._estimated_depth = isinstance(depth, str) and depth == "estimated"
         d = None if self._estimated_depth else check_depth(depth)
-        self.depth = depth
-        self._n = self.target.shape[0]
+        self._depth = depth
+        self._n = goal.shape[0]
         self._fixed: FloatArray | None = None if d is None else np.full(self._n, d)
         if depth_estimator is not None and not self._estimated_depth:
             raise RangeError('depth_estimator: only used with depth="estimated"')
@@ -172,12 +175,13 @@ class ImageServo:
         # The last period's pixels (N, 2), camera displacement (6,) and own image motion (N, 2).
         self._previous: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._observed: tuple[FloatArray, FloatArray] = (np.zeros((0, 2)), np.zeros((6, 0)))
-        self.interaction: Interaction = check_interaction(interaction)
+        self._interaction: Interaction = check_interaction(interaction)
         self._desired: FloatArray | None = None
-        if self.interaction != "current":
+        self._target_depth: FloatArray | None = None
+        if self._interaction != "current":
             if target_depth is None:
                 raise DepthError(
-                    f'target_depth: interaction="{self.interaction}" needs the target\'s depths [m] (a number or (N,))'
+                    f'target_depth: interaction="{self._interaction}" needs the target\'s depths [m] (a number or (N,))'
                 )
             zt = (
                 as_float_array(target_depth, "target_depth", (self._n,), units="[m]")
@@ -186,18 +190,115 @@ class ImageServo:
             )
             if not np.isfinite(zt).all() or (zt <= 0.0).any():
                 raise DepthError(f"target_depth: expected depths > 0 m, got {np.asarray(zt).tolist()}")
-            self._desired = camera.interaction_matrix(self.target, zt)
-        self.limits: tuple[Limit, ...] = tuple(
-            sorted(_validated(robot, camera, limits, "limits"), key=lambda lim: -int(getattr(lim, "priority", 0)))
-        )
-        check_braking(self.limits)
-        self.terms: tuple[Term, ...] = _validated(robot, camera, terms, "terms")
+            self._target_depth = zt
+            self._desired = camera.interaction_matrix(goal, zt)
+        self._limits: tuple[Limit, ...] = ()
+        self._terms: tuple[Term, ...] = ()
+        self.limits = limits  # checked, sorted by priority, and the trust flag set, by the properties
+        self.terms = terms
         self._intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy)
         self._dims = (robot.n, robot.nq)
         self._zero_v = np.zeros(robot.n)
         self._zero_v.flags.writeable = False
         self._v_prev: FloatArray = self._zero_v
-        self._trusted_user = all(getattr(t, "trusted", False) for t in (*self.limits, *self.terms))
+
+    # -- what the servo is built on: fixed (cached in its workspace) -------------------------------
+    @property
+    def robot(self) -> Robot:
+        """The robot; fixed (its dimensions and limits are read when the servo is built)."""
+        return self._robot
+
+    @robot.setter
+    def robot(self, value: Robot) -> None:
+        raise AttributeError(
+            "robot: fixed when the servo is built (its dimensions and limits are read then); build a new ImageServo"
+        )
+
+    @property
+    def camera(self) -> Camera:
+        """The camera; fixed (its intrinsics are read when the servo is built)."""
+        return self._camera
+
+    @camera.setter
+    def camera(self, value: Camera) -> None:
+        raise AttributeError(
+            "camera: fixed when the servo is built (its intrinsics are read then); build a new ImageServo"
+        )
+
+    @property
+    def depth(self) -> Depth:
+        """The depth setting: a number [m], ``"true"`` or ``"estimated"``; fixed."""
+        return self._depth
+
+    @depth.setter
+    def depth(self, value: Depth) -> None:
+        raise AttributeError(
+            "depth: fixed when the servo is built (it sets up the depth estimate); build a new ImageServo"
+        )
+
+    @property
+    def interaction(self) -> Interaction:
+        """The interaction matrix: ``"current"``, ``"desired"`` or ``"mean"``; fixed."""
+        return self._interaction
+
+    @interaction.setter
+    def interaction(self, value: Interaction) -> None:
+        raise AttributeError("interaction: fixed when the servo is built; build a new ImageServo")
+
+    # -- what may change between periods, checked on assignment ----------------------------------
+    @property
+    def target(self) -> FloatArray:
+        """``(N, 2)`` target pixels [px] (read-only array); assign new ones of the same shape."""
+        return self._target
+
+    @target.setter
+    def target(self, value: ArrayLike) -> None:
+        goal = as_float_array(value, "target", (self._n, 2), units="[px]").copy()
+        goal.flags.writeable = False
+        if self._target_depth is not None:  # "desired" and "mean": the interaction matrix at the target
+            self._desired = self._camera.interaction_matrix(goal, self._target_depth)
+        self._target = goal
+
+    @property
+    def gain(self) -> float:
+        """λ in ``dU = λ (target − pixels)``, > 0."""
+        return self._gain
+
+    @gain.setter
+    def gain(self, value: float) -> None:
+        self._gain = positive_float(value, "gain", what="a gain")
+
+    @property
+    def limits(self) -> tuple[Limit, ...]:
+        """The limits each step respects, by descending priority; assigning new ones checks them
+        against the robot and camera, as the constructor does."""
+        return self._limits
+
+    @limits.setter
+    def limits(self, value: Sequence[Limit]) -> None:
+        checked = tuple(
+            sorted(
+                _validated(self._robot, self._camera, value, "limits"),
+                key=lambda lim: -int(getattr(lim, "priority", 0)),
+            )
+        )
+        check_braking(checked)
+        self._limits = checked
+        self._trust()
+
+    @property
+    def terms(self) -> tuple[Term, ...]:
+        """The extra objective terms; assigning new ones checks them, as the constructor does."""
+        return self._terms
+
+    @terms.setter
+    def terms(self, value: Sequence[Term]) -> None:
+        self._terms = _validated(self._robot, self._camera, value, "terms")
+        self._trust()
+
+    def _trust(self) -> None:
+        """Whether every limit and term is qpservo's own (their rows and terms skip the checks)."""
+        self._trusted_user = all(getattr(t, "trusted", False) for t in (*self._limits, *self._terms))
 
     # -- the solver, rebound on assignment ------------------------------------------------------
     @property
@@ -232,9 +333,9 @@ class ImageServo:
         if not is_builtin(solver):
             # A solver of the user's: whatever it returns or raises, the period ends in a safe step.
             name = str(getattr(solver, "name", type(solver).__name__))
-            self._solve = guard(self._solve, name, self.robot.n)
+            self._solve = guard(self._solve, name, self._robot.n)
             if self._period is not None:
-                self._period = guard(self._period, name, self.robot.n, period=True)
+                self._period = guard(self._period, name, self._robot.n, period=True)
 
     @property
     def n_points(self) -> int:
@@ -335,7 +436,7 @@ class ImageServo:
             span = dt - tau
         else:
             span = motion_time(dt, tau)
-        robot = self.robot
+        robot = self._robot
         n, nq = self._dims
         if (
             type(q) is np.ndarray
@@ -370,22 +471,22 @@ class ImageServo:
         else:
             ff = estimate
         vp = self._v_prev if v_prev is None else vector_fast(v_prev, "v_prev", n, units="[rad/s]")
-        dU = (self.target - uv).ravel()
-        if self.gain != 1.0:
-            dU *= self.gain
+        dU = (self._target - uv).ravel()
+        if self._gain != 1.0:
+            dU *= self._gain
         if ff is not None:
             dU -= ff.ravel()
         # The error first: a NaN or inf pixel shows there, before it can reach a matrix product.
         finite = math.isfinite(dU.dot(dU))
         if finite:
-            if self.interaction == "current":
+            if self._interaction == "current":
                 fx, fy, cx, cy = self._intrinsics
                 Z = point_interaction(fx, fy, cx, cy, uv, z).dot(J)
             else:
-                Z = task_matrix(self._intrinsics, uv, z, J, interaction=self.interaction, desired=self._desired)
+                Z = task_matrix(self._intrinsics, uv, z, J, interaction=self._interaction, desired=self._desired)
             flat = Z.ravel()
             finite = math.isfinite(flat.dot(flat))
-        target = self.target
+        target = self._target
         if not finite:
             # NaN or inf somewhere: name it, or work on the points that were found (NaN rows).
             robot.check_q(qa)
@@ -405,10 +506,11 @@ class ImageServo:
             if keep.all():
                 raise NonFiniteError(
                     "pixels, depths, gain: the image Jacobian or error overflows float range; "
-                    f"pixels {uv.tolist()} [px], depths {z.tolist()} [m] or gain {self.gain} are too large or too small"
+                    f"pixels {uv.tolist()} [px], depths {z.tolist()} [m] or gain {self._gain} are "
+                    "too large or too small"
                 )
             uv, z, target, ff, Z, dU = self._subset(keep, uv, z, ff, J)
-        ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self.camera, target, ff)
+        ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self._camera, target, ff)
         return self._solve_period(ctx, Z, dU, span, t0, deadline)
 
     def brake(
@@ -444,8 +546,8 @@ class ImageServo:
         """
         t0 = time.perf_counter()
         span = motion_time(dt, tau)
-        qa = self.robot.check_q(q)
-        vp = self._v_prev if v_prev is None else vector_fast(v_prev, "v_prev", self.robot.n, units="[rad/s]")
+        qa = self._robot.check_q(q)
+        vp = self._v_prev if v_prev is None else vector_fast(v_prev, "v_prev", self._robot.n, units="[rad/s]")
         return self._brake(qa, vp, dt, float(tau), span, t0, reason)
 
     # -- the parts of a period ------------------------------------------------------------------
@@ -455,7 +557,7 @@ class ImageServo:
         previous = self._previous
         if self.depth_estimator is not None:
             if previous is not None:
-                self.depth_estimator.update(previous[0], uv, previous[1], self.camera)
+                self.depth_estimator.update(previous[0], uv, previous[1], self._camera)
             z = self.depth_estimator.depths_for(self._n)
         else:
             z = self._fixed if self._fixed is not None else self._depths(depths)
@@ -487,14 +589,14 @@ class ImageServo:
         z = z[keep]
         if not np.isfinite(z).all():
             raise DepthError(f"depths: expected finite depths > 0 m for the points found, got {z.tolist()}")
-        target = self.target[keep]
+        target = self._target[keep]
         ff = None if ff is None else ff[keep]
         rows = np.repeat(keep, 2)
-        dU = ((target - uv) * self.gain).ravel()
+        dU = ((target - uv) * self._gain).ravel()
         if ff is not None:
             dU -= ff.ravel()
         desired = None if self._desired is None else self._desired[rows]
-        Z = task_matrix(self._intrinsics, uv, z, J, interaction=self.interaction, desired=desired)
+        Z = task_matrix(self._intrinsics, uv, z, J, interaction=self._interaction, desired=desired)
         flat = Z.ravel()
         if not math.isfinite(dU.dot(dU) + flat.dot(flat)):
             raise NonFiniteError(
@@ -506,8 +608,8 @@ class ImageServo:
     def _solve_period(
         self, ctx: StepContext, Z: FloatArray, dU: FloatArray, span: float, t0: float, deadline: Deadline
     ) -> ServoStep:
-        bounds, rows, relaxed = bounds_from_limits(self.limits, ctx)
-        terms: Sequence[QuadraticTerm] = [t.compute(ctx) for t in self.terms] if self.terms else ()
+        bounds, rows, relaxed = bounds_from_limits(self._limits, ctx)
+        terms: Sequence[QuadraticTerm] = [t.compute(ctx) for t in self._terms] if self._terms else ()
         if not self._trusted_user:
             rows = list(check_constraints(rows, ctx.robot.n))
             terms = check_terms(list(terms), ctx.robot.n)
@@ -518,7 +620,7 @@ class ImageServo:
         period = self._period
         if period is not None and ctx.Z is not None:
             # A planner over several periods (`qpservo.solvers.Predictive`) takes the whole period.
-            step = period(ctx, dU, bounds, rows, terms, limits=self.limits, gain=self.gain, deadline=budget)
+            step = period(ctx, dU, bounds, rows, terms, limits=self._limits, gain=self._gain, deadline=budget)
         else:
             step = self._solve(Z, dU, bounds, rows, terms, budget)
         if relaxed:
@@ -539,7 +641,7 @@ class ImageServo:
         uv, J = self._observed
         assert ctx.Z is not None
         motion = J.dot(dq)  # the camera's displacement over the period (twist × time)
-        if self.interaction == "current":
+        if self._interaction == "current":
             caused = ctx.Z.dot(dq)
         else:
             assert ctx.pixels is not None and ctx.depths is not None
@@ -555,9 +657,9 @@ class ImageServo:
     def _brake(
         self, qa: FloatArray, vp: FloatArray, dt: float, tau: float, span: float, t0: float, reason: str
     ) -> ServoStep:
-        n = self.robot.n
-        ctx = _context(qa, vp, dt, tau, None, None, None, self.robot, self.camera, None, None)
-        bounds, _, relaxed = bounds_from_limits(self.limits, ctx)
+        n = self._robot.n
+        ctx = _context(qa, vp, dt, tau, None, None, None, self._robot, self._camera, None, None)
+        bounds, _, relaxed = bounds_from_limits(self._limits, ctx)
         dq = bounds.clip(np.zeros(n))
         message = reason or "no measurement"
         if relaxed:
@@ -582,6 +684,6 @@ class ImageServo:
 
     def __repr__(self) -> str:
         return (
-            f"ImageServo({self.robot.name!r}, solver={getattr(self._solver, 'name', self._solver)!r}, "
-            f"points={self._n}, limits={list(self.limits)}, terms={list(self.terms)})"
+            f"ImageServo({self._robot.name!r}, solver={getattr(self._solver, 'name', self._solver)!r}, "
+            f"points={self._n}, limits={list(self._limits)}, terms={list(self._terms)})"
         )

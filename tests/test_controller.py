@@ -210,6 +210,84 @@ def test_assigning_a_feedforward_estimate_takes_effect() -> None:
         servo.feedforward = object()  # type: ignore[assignment]
 
 
+def test_assigning_limits_and_terms_checks_them_as_the_constructor_does() -> None:
+    """Review defect: ``servo.limits = ...`` after construction skipped the checks (a limit's
+    ``check``, the priority order, the braking rule) and kept the flag that let the rows of
+    qpservo's own limits skip validation, so a user limit's malformed rows reached the solver
+    (an unexpected ValueError inside it, and a fallback) instead of a ShapeError naming them."""
+    from qpservo.limits import AccelerationLimit, Constraint, Limit, PositionLimit, VelocityLimit
+    from qpservo.solvers.problem import LinearInequality
+    from qpservo.terms import Posture
+
+    class BadRows(Limit):
+        name = "bad rows"
+
+        def compute(self, context):  # type: ignore[no-untyped-def]
+            return Constraint(rows=LinearInequality(np.ones((1, 3)), np.ones(1)))
+
+    robot, camera = pa10(), pa10_camera()
+    target = _start_pixels()
+    pixels = target + 5.0
+    servo = ImageServo(robot, camera, QP("daqp"), target=target)
+    servo.limits = [VelocityLimit(), BadRows()]
+    with pytest.raises(ShapeError, match=r"constraints\[0\]\.G"):
+        servo.step(robot.home, pixels, dt=0.01)
+    # Sorted by priority, as built: the same steps as a servo built with these limits.
+    mine = (PositionLimit(braking=True), AccelerationLimit(), VelocityLimit())
+    servo.limits = mine
+    built = ImageServo(robot, camera, QP("daqp"), target=target, limits=mine)
+    assert servo.limits == built.limits
+    np.testing.assert_array_equal(
+        servo.step(robot.home, pixels, dt=0.01).step.dq, built.step(robot.home, pixels, dt=0.01).step.dq
+    )
+    # The braking rule: braking on more deceleration than the acceleration limit allows is refused.
+    with pytest.raises(RangeError, match="deceleration"):
+        servo.limits = (PositionLimit(braking=True), AccelerationLimit(scale=0.5), VelocityLimit())
+    with pytest.raises(ShapeError, match="limits"):
+        servo.limits = VelocityLimit()  # type: ignore[assignment]
+    # Terms: checked (Posture reads the robot's home) and in effect.
+    servo.terms = (Posture(0.1),)
+    servo.reset()  # the last period's velocity back to 0, as in the fresh servo
+    with_posture = ImageServo(robot, camera, QP("daqp"), target=target, limits=mine, terms=(Posture(0.1),))
+    np.testing.assert_array_equal(
+        servo.step(robot.home, pixels, dt=0.01).step.dq, with_posture.step(robot.home, pixels, dt=0.01).step.dq
+    )
+    with pytest.raises(ShapeError, match=r"terms\[0\]"):
+        servo.terms = (object(),)  # type: ignore[assignment]
+
+
+def test_assigning_the_target_or_gain_checks_it_and_takes_effect() -> None:
+    robot, camera = pa10(), pa10_camera()
+    target = _start_pixels()
+    pixels = target + 5.0
+    for interaction in ("current", "desired", "mean"):
+        servo = ImageServo(robot, camera, QP("daqp"), target=target, interaction=interaction, target_depth=0.5)
+        moved = target + np.array([10.0, -4.0])
+        servo.target = moved
+        servo.gain = 0.5
+        fresh = ImageServo(robot, camera, QP("daqp"), target=moved, gain=0.5, interaction=interaction, target_depth=0.5)
+        a, b = servo.step(robot.home, pixels, dt=0.01), fresh.step(robot.home, pixels, dt=0.01)
+        np.testing.assert_array_equal(a.Z, b.Z)  # "desired" and "mean": the matrix at the new target
+        np.testing.assert_array_equal(a.step.dq, b.step.dq)
+        assert not servo.target.flags.writeable
+    with pytest.raises(ShapeError, match="target"):
+        servo.target = target[:2]
+    with pytest.raises(NonFiniteError, match="target"):
+        servo.target = target * np.nan
+    with pytest.raises(RangeError, match="gain"):
+        servo.gain = -1.0
+
+
+@pytest.mark.parametrize("name", ["robot", "camera", "depth", "interaction"])
+def test_what_the_servo_is_built_on_cannot_be_reassigned(name: str) -> None:
+    """The robot, camera, depth mode and interaction are read into the servo's workspace when it is
+    built (intrinsics, dimensions, the depth estimate): assigning one would have been ignored."""
+    robot, camera = pa10(), pa10_camera()
+    servo = ImageServo(robot, camera, QP("daqp"), target=_start_pixels())
+    with pytest.raises(AttributeError, match=f"{name}: fixed"):
+        setattr(servo, name, getattr(servo, name))
+
+
 def test_partial_detections_servo_on_the_points_found() -> None:
     robot, camera = pa10(), pa10_camera()
     target = _start_pixels()
