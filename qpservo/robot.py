@@ -133,7 +133,9 @@ class Robot:
     -----
     A ``Robot`` owns one ``pinocchio.Data`` workspace and is therefore not safe to share between threads.
     Position limits apply to joints with one coordinate per motion (revolute, prismatic); a free flyer
-    or a continuous joint has none.
+    or a continuous joint has none. ``limits`` and ``home`` may be reassigned (checked as here);
+    ``model``, ``data``, ``camera_frame`` and ``tool_frame`` are fixed. A servo reads the robot's
+    limits when it is built: build a new one after changing them.
     """
 
     def __init__(
@@ -151,15 +153,16 @@ class Robot:
         if not isinstance(camera_frame, str) or not model.existFrame(camera_frame):
             names = [f.name for f in model.frames]
             raise ShapeError(f"camera_frame: no frame named {camera_frame!r} in the model; frames are {names}")
-        self.model = model
-        self.data = model.createData()
+        self._model = model
+        self._data = model.createData()
         self.name = name or model.name
-        self.camera_frame = camera_frame
+        self._camera_frame = camera_frame
         self._fid = model.getFrameId(camera_frame)
-        self.tool_frame = camera_frame if tool_frame is None else tool_frame
-        if not isinstance(self.tool_frame, str) or not self.tool_frame or not model.existFrame(self.tool_frame):
-            raise ShapeError(f"tool_frame: no frame named {self.tool_frame!r} in the model")
-        self._tool_fid = model.getFrameId(self.tool_frame)
+        tool = camera_frame if tool_frame is None else tool_frame
+        if not isinstance(tool, str) or not tool or not model.existFrame(tool):
+            raise ShapeError(f"tool_frame: no frame named {tool!r} in the model")
+        self._tool_frame = tool
+        self._tool_fid = model.getFrameId(tool)
         n = model.nv
         self._n = int(n)
         self._nq = int(model.nq)
@@ -178,21 +181,10 @@ class Robot:
                 v_max=_huge_to_inf(model.velocityLimit),
                 a_max=np.full(n, np.inf),
             )
-        if limits.n != n or limits.nq != model.nq:
-            raise ShapeError(
-                f"limits: expected position limits for {model.nq} coordinates and velocity limits for {n} motions, "
-                f"got {limits.nq} and {limits.n}"
-            )
-        self.limits = limits
-        # Position limits in motion coordinates (what a step is bounded by): ±inf where none.
-        lo = np.full(n, -math.inf)
-        hi = np.full(n, math.inf)
-        has = index >= 0
-        lo[has] = limits.q_min[index[has]]
-        hi[has] = limits.q_max[index[has]]
-        lo.flags.writeable = False
-        hi.flags.writeable = False
-        self._v_lo, self._v_hi = lo, hi
+        self._limits: JointLimits
+        self._v_lo: FloatArray  # position limits in motion coordinates [rad] (±inf where none)
+        self._v_hi: FloatArray
+        self._set_limits(limits)
         if home is None:
             neutral = np.array(pin.neutral(model), dtype=float)
             finite = np.isfinite(limits.q_min) & np.isfinite(limits.q_max)
@@ -204,7 +196,7 @@ class Robot:
             home_arr = as_float_array(home, "home", (model.nq,), units="[rad]")
         home_arr = np.array(home_arr, dtype=float)
         home_arr.flags.writeable = False
-        self.home = home_arr
+        self._home: FloatArray = home_arr
         self.joint_names: tuple[str, ...] = tuple(model.names[1:])
         # A name per configuration coordinate, for messages: the joint's, with the coordinate's index
         # when the joint has several (a free flyer's x, y, z, qx, ...).
@@ -214,6 +206,95 @@ class Robot:
                 coordinate_names[joint.idx_q + k] = jname if joint.nq == 1 else f"{jname}[{k}]"
         self._coordinate_names = tuple(coordinate_names)
         self.check_within_limits(home_arr, name="home")
+
+    # -- what the robot is built on: fixed -------------------------------------------------------
+    @property
+    def model(self) -> pin.Model:
+        """The Pinocchio model; fixed (the frames' ids and the motion layout are read from it)."""
+        return self._model
+
+    @model.setter
+    def model(self, value: pin.Model) -> None:
+        raise AttributeError("model: fixed when the robot is built; build a new Robot")
+
+    @property
+    def data(self) -> pin.Data:
+        """The robot's one Pinocchio workspace (``model.createData()``); fixed."""
+        return self._data
+
+    @data.setter
+    def data(self, value: pin.Data) -> None:
+        raise AttributeError("data: the robot's own Pinocchio workspace, fixed; build a new Robot")
+
+    @property
+    def camera_frame(self) -> str:
+        """The camera's optical frame; fixed (its frame id is read when the robot is built)."""
+        return self._camera_frame
+
+    @camera_frame.setter
+    def camera_frame(self, value: str) -> None:
+        raise AttributeError(
+            "camera_frame: fixed when the robot is built (its frame id is read then); build a new Robot"
+        )
+
+    @property
+    def tool_frame(self) -> str:
+        """The tool frame whose pose runs record; fixed."""
+        return self._tool_frame
+
+    @tool_frame.setter
+    def tool_frame(self, value: str) -> None:
+        raise AttributeError("tool_frame: fixed when the robot is built (its frame id is read then); build a new Robot")
+
+    # -- limits and home: may change, checked on assignment ----------------------------------------
+    @property
+    def limits(self) -> JointLimits:
+        """The joint limits; assigning new ones checks them against the model and the home
+        configuration, and updates the position margins every step is bounded by."""
+        return self._limits
+
+    @limits.setter
+    def limits(self, limits: JointLimits) -> None:
+        previous = self._limits, self._v_lo, self._v_hi
+        self._set_limits(limits)
+        try:
+            self.check_within_limits(self._home, name="home")
+        except JointLimitError:
+            self._limits, self._v_lo, self._v_hi = previous
+            raise
+
+    def _set_limits(self, limits: JointLimits) -> None:
+        """Check ``limits`` against the model, and keep them with the position limits in motion
+        coordinates (what a step is bounded by: ±inf where a joint has none)."""
+        if not isinstance(limits, JointLimits):
+            raise ShapeError(f"limits: expected a qpservo.JointLimits, got {type(limits).__name__}")
+        n, index = self._n, self._q_of_v
+        if limits.n != n or limits.nq != self._nq:
+            raise ShapeError(
+                f"limits: expected position limits for {self._nq} coordinates and velocity limits for {n} motions, "
+                f"got {limits.nq} and {limits.n}"
+            )
+        lo = np.full(n, -math.inf)
+        hi = np.full(n, math.inf)
+        has = index >= 0
+        lo[has] = limits.q_min[index[has]]
+        hi[has] = limits.q_max[index[has]]
+        lo.flags.writeable = False
+        hi.flags.writeable = False
+        self._limits, self._v_lo, self._v_hi = limits, lo, hi
+
+    @property
+    def home(self) -> FloatArray:
+        """``(nq,)`` home configuration [rad] (read-only array); assigning one checks it lies within
+        the position limits."""
+        return self._home
+
+    @home.setter
+    def home(self, value: ArrayLike) -> None:
+        home = np.array(as_float_array(value, "home", (self._nq,), units="[rad]"), dtype=float)
+        self.check_within_limits(home, name="home")
+        home.flags.writeable = False
+        self._home = home
 
     @classmethod
     def from_urdf(
@@ -326,22 +407,22 @@ class Robot:
     @property
     def q_min(self) -> FloatArray:
         """``(nq,)`` lower position limits [rad]."""
-        return self.limits.q_min
+        return self._limits.q_min
 
     @property
     def q_max(self) -> FloatArray:
         """``(nq,)`` upper position limits [rad]."""
-        return self.limits.q_max
+        return self._limits.q_max
 
     @property
     def v_max(self) -> FloatArray:
         """``(n,)`` velocity limits [rad/s]."""
-        return self.limits.v_max
+        return self._limits.v_max
 
     @property
     def a_max(self) -> FloatArray:
         """``(n,)`` acceleration limits [rad/s²]."""
-        return self.limits.a_max
+        return self._limits.a_max
 
     def check_q(self, q: ArrayLike, *, name: str = "q") -> FloatArray:
         """A configuration, checked.
@@ -458,7 +539,7 @@ class Robot:
         """
         qa = self.check_q(q)
         d = vector_fast(dq, "dq", self._n, units="[rad]")
-        return pin.integrate(self.model, qa, d)
+        return pin.integrate(self._model, qa, d)
 
     def difference(self, q0: ArrayLike, q1: ArrayLike) -> FloatArray:
         """The motion that takes ``q0`` to ``q1`` (Pinocchio's ``difference``).
@@ -481,7 +562,7 @@ class Robot:
         a, b = self.check_q(q0, name="q0"), self.check_q(q1, name="q1")
         if self._simple:
             return b - a
-        return np.array(pin.difference(self.model, a, b))
+        return np.array(pin.difference(self._model, a, b))
 
     def frame_pose(self, q: ArrayLike, frame: str) -> FloatArray:
         """The pose of a named frame.
@@ -499,11 +580,11 @@ class Robot:
             ``(4, 4)`` world-from-frame homogeneous transform [m].
         """
         qa = self.check_q(q)
-        if not isinstance(frame, str) or not self.model.existFrame(frame):
+        if not isinstance(frame, str) or not self._model.existFrame(frame):
             raise ShapeError(f"frame: no frame named {frame!r} in the model")
-        fid = self.model.getFrameId(frame)
-        pin.forwardKinematics(self.model, self.data, qa)
-        return np.array(pin.updateFramePlacement(self.model, self.data, fid).homogeneous)
+        fid = self._model.getFrameId(frame)
+        pin.forwardKinematics(self._model, self._data, qa)
+        return np.array(pin.updateFramePlacement(self._model, self._data, fid).homogeneous)
 
     def tool_pose(self, q: ArrayLike) -> FloatArray:
         """The tool frame's pose.
@@ -519,8 +600,8 @@ class Robot:
             ``(4, 4)`` world-from-tool homogeneous transform [m].
         """
         qa = self.check_q(q)
-        pin.forwardKinematics(self.model, self.data, qa)
-        return np.array(pin.updateFramePlacement(self.model, self.data, self._tool_fid).homogeneous)
+        pin.forwardKinematics(self._model, self._data, qa)
+        return np.array(pin.updateFramePlacement(self._model, self._data, self._tool_fid).homogeneous)
 
     def camera_pose(self, q: ArrayLike) -> FloatArray:
         """The optical frame's pose.
@@ -536,8 +617,8 @@ class Robot:
             ``(4, 4)`` world-from-camera (optical frame) homogeneous transform [m].
         """
         qa = self.check_q(q)
-        pin.forwardKinematics(self.model, self.data, qa)
-        return np.array(pin.updateFramePlacement(self.model, self.data, self._fid).homogeneous)
+        pin.forwardKinematics(self._model, self._data, qa)
+        return np.array(pin.updateFramePlacement(self._model, self._data, self._fid).homogeneous)
 
     def camera_jacobian(self, q: ArrayLike) -> FloatArray:
         """The camera Jacobian.
@@ -569,7 +650,7 @@ class Robot:
         J : ndarray
             ``(6, n)`` the camera Jacobian, as `camera_jacobian` returns it [m/rad, rad/rad].
         """
-        return pin.computeFrameJacobian(self.model, self.data, q, self._fid, pin.LOCAL)
+        return pin.computeFrameJacobian(self._model, self._data, q, self._fid, pin.LOCAL)
 
     def camera_kinematics(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Camera pose and Jacobian from one kinematics pass (the hot path of a simulated step).
@@ -589,9 +670,9 @@ class Robot:
             ``(6, n)`` camera Jacobian in the camera frame, as `camera_jacobian`.
         """
         qa = self.check_q(q)
-        pin.computeJointJacobians(self.model, self.data, qa)
-        M = pin.updateFramePlacement(self.model, self.data, self._fid)
-        J = pin.getFrameJacobian(self.model, self.data, self._fid, pin.LOCAL)
+        pin.computeJointJacobians(self._model, self._data, qa)
+        M = pin.updateFramePlacement(self._model, self._data, self._fid)
+        J = pin.getFrameJacobian(self._model, self._data, self._fid, pin.LOCAL)
         return M.rotation, M.translation, J
 
     def __repr__(self) -> str:

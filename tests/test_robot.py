@@ -310,3 +310,58 @@ def test_a_continuous_joint_is_at_home_at_its_neutral_and_comments_are_not_read(
         Robot.from_urdf(path, camera_frame="cam", tool_frame=3)  # type: ignore[arg-type]
     with pytest.raises(ShapeError, match="position_limits"):
         Robot.from_urdf(path, camera_frame="cam", position_limits=5)  # type: ignore[arg-type]
+
+
+def test_assigning_limits_updates_the_margins_a_step_is_bounded_by() -> None:
+    """Review defect: ``robot.limits = ...`` changed ``q_min``/``q_max`` but not the position
+    margins every `PositionLimit` and the predictive step read (kept from the constructor), so steps
+    were bounded by the old limits."""
+    import dataclasses
+
+    from qpservo.models import pa10
+
+    robot = pa10()
+    old = robot.limits
+    tight = dataclasses.replace(old, q_max=np.minimum(old.q_max, robot.home + 0.01))
+    robot.limits = tight
+    assert robot.limits is tight
+    built = Robot(robot.model, camera_frame=robot.camera_frame, limits=tight, home=robot.home)
+    q = robot.home.copy()
+    for a, b in zip(robot.position_margins(q), built.position_margins(q), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(robot.position_margins(q)[1], 0.01)
+    # Refused, and the robot left as it was: a shape that does not fit, not JointLimits, or limits
+    # that leave the home configuration outside.
+    with pytest.raises(ShapeError, match="limits"):
+        robot.limits = JointLimits(q_min=old.q_min[:3], q_max=old.q_max[:3], v_max=old.v_max[:3], a_max=old.a_max[:3])
+    with pytest.raises(ShapeError, match="limits"):
+        robot.limits = (old.q_min, old.q_max)  # type: ignore[assignment]
+    with pytest.raises(JointLimitError, match="home"):
+        robot.limits = dataclasses.replace(old, q_max=robot.home - 0.1)
+    assert robot.limits is tight
+    np.testing.assert_allclose(robot.position_margins(q)[1], 0.01)
+
+
+def test_assigning_home_checks_it() -> None:
+    from qpservo.models import pa10
+
+    robot = pa10()
+    q = robot.home + 0.05
+    robot.home = q
+    np.testing.assert_array_equal(robot.home, q)
+    assert not robot.home.flags.writeable
+    with pytest.raises(JointLimitError, match="home"):
+        robot.home = robot.q_max + 1.0
+    with pytest.raises(ShapeError, match="home"):
+        robot.home = q[:3]
+    np.testing.assert_array_equal(robot.home, q)
+
+
+@pytest.mark.parametrize("name", ["model", "data", "camera_frame", "tool_frame"])
+def test_what_the_robot_is_built_on_cannot_be_reassigned(name: str) -> None:
+    """The frames' ids and the motion layout are read from these when the robot is built."""
+    from qpservo.models import pa10
+
+    robot = pa10()
+    with pytest.raises(AttributeError, match=f"{name}: "):
+        setattr(robot, name, getattr(robot, name))
