@@ -217,18 +217,37 @@ class ConstantVelocityKalman:
     """
 
     def __init__(self, *, process_noise: float = 1.0, measurement_noise: float = 0.5, jump: float = 50.0) -> None:
-        self.process_noise = positive_float(process_noise, "process_noise", what="a standard deviation", units="px")
-        self.measurement_noise = positive_float(
-            measurement_noise, "measurement_noise", what="a standard deviation", units="px"
-        )
+        self.process_noise = process_noise
+        self.measurement_noise = measurement_noise
         self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
-        _check_noise_ceiling(
-            (("process_noise", self.process_noise), ("measurement_noise", self.measurement_noise)), " px"
-        )
-        q = self.process_noise**2
-        self._Q = (0.25 * q, 0.5 * q, q)  # the white-acceleration process noise, [[¼, ½], [½, 1]] q²
-        self._R = self.measurement_noise**2
         self.reset()
+
+    @property
+    def process_noise(self) -> float:
+        """Standard deviation of the target's image acceleration [px/period²]; assigning one checks it
+        and takes effect at the next update."""
+        return self._process_noise
+
+    @process_noise.setter
+    def process_noise(self, value: float) -> None:
+        q = positive_float(value, "process_noise", what="a standard deviation", units="px")
+        _check_noise_ceiling((("process_noise", q),), " px")
+        self._process_noise = q
+        q2 = q**2
+        self._Q = (0.25 * q2, 0.5 * q2, q2)  # the white-acceleration process noise, [[¼, ½], [½, 1]] q²
+
+    @property
+    def measurement_noise(self) -> float:
+        """Standard deviation of a pixel measurement [px]; assigning one checks it and takes effect
+        at the next update."""
+        return self._measurement_noise
+
+    @measurement_noise.setter
+    def measurement_noise(self, value: float) -> None:
+        r = positive_float(value, "measurement_noise", what="a standard deviation", units="px")
+        _check_noise_ceiling((("measurement_noise", r),), " px")
+        self._measurement_noise = r
+        self._R = r**2
 
     def reset(self) -> None:
         """Forget the state."""

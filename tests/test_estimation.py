@@ -333,3 +333,31 @@ def test_the_motion_estimators_take_ragged_and_empty_pixels_calmly() -> None:
         empty = np.zeros((0, 2))
         for explained in (None, empty, empty):  # no point at all, three periods running
             e.update(empty, explained)
+
+
+def test_assigning_the_kalman_noises_checks_them_and_takes_effect() -> None:
+    """Review defect: the filter's noises were read once into its Q and R, so assigning
+    ``process_noise`` or ``measurement_noise`` later was silently ignored."""
+    rng = np.random.default_rng(0)
+    frames = np.cumsum(rng.normal(0.0, 2.0, (12, 3, 2)), axis=0)
+    zero = np.zeros((3, 2))
+    changed = ConstantVelocityKalman()
+    changed.process_noise = 4.0
+    changed.measurement_noise = 2.0
+    built = ConstantVelocityKalman(process_noise=4.0, measurement_noise=2.0)
+    default = ConstantVelocityKalman()
+    for f in frames:
+        for kf in (changed, built, default):
+            kf.update(f, zero)
+    np.testing.assert_array_equal(changed.predict(), built.predict())
+    assert not np.array_equal(changed.predict(), default.predict())
+    assert changed.velocity_variance == built.velocity_variance
+    for name, bad, error in (
+        ("process_noise", -1.0, RangeError),
+        ("measurement_noise", 0.0, RangeError),
+        ("process_noise", 1e300, RangeError),
+        ("measurement_noise", float("nan"), NonFiniteError),
+    ):
+        with pytest.raises(error, match=name):
+            setattr(changed, name, bad)
+    assert (changed.process_noise, changed.measurement_noise) == (4.0, 2.0)

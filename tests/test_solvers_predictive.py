@@ -290,3 +290,16 @@ def test_the_planner_sees_limits_that_change_between_periods() -> None:
             a.shape != b.shape or not np.array_equal(a, b) for a, b in zip(_arrays(mine), _arrays(last), strict=True)
         )
         last = mine
+
+
+@pytest.mark.parametrize("name", ["horizon", "decay", "moves", "tolerance"])
+def test_the_planners_shape_cannot_be_reassigned(name: str) -> None:
+    """Review defect: ``mpc.horizon = 5`` left the condensed problem's structure at the old horizon
+    (the next build failed on shapes, and the step fell back, unexplained)."""
+    mpc = Predictive()
+    with pytest.raises(AttributeError, match=f"{name}: fixed"):
+        setattr(mpc, name, getattr(mpc, name))
+    mpc.regularization = 1e-6  # read every period: assigning it checks it and takes effect
+    assert mpc.regularization == 1e-6
+    with pytest.raises(RangeError, match="regularization"):
+        mpc.regularization = -1.0

@@ -799,3 +799,13 @@ def test_the_objective_of_campaign_problems_is_their_task_error(pid: int) -> Non
     step = QP("daqp").solve(p.Z, p.dU, p.bounds, constraints=p.constraints, terms=p.terms)
     r = p.Z @ step.dq - p.dU
     assert step.objective == pytest.approx(0.5 * float(r @ r), rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("name", ["regularization", "solver_regularization", "tolerance"])
+def test_the_qps_weights_and_tolerance_cannot_be_reassigned(name: str) -> None:
+    """Review defect: assigning ``tolerance`` (given to the backend when it is built) or
+    ``regularization`` (the rows' and the backend's ridges are derived from it) was silently ignored
+    or half taken."""
+    qp = QP("daqp")
+    with pytest.raises(AttributeError, match=f"{name}: fixed"):
+        setattr(qp, name, getattr(qp, name))

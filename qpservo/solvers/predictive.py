@@ -239,24 +239,24 @@ class Predictive(CheckedSolver):
         tolerance: float = 1e-9,
         strict: bool = False,
     ) -> None:
-        self.horizon = check_horizon(horizon)
+        self._horizon = check_horizon(horizon)
         d = as_finite_float(decay, "decay")
         if not 0.0 < d <= 1.0:
             raise RangeError(f"decay: expected a factor per period in (0, 1], got {d}")
-        self.decay = d
-        self.regularization = positive_float(regularization, "regularization", what="a relative weight")
-        self.tolerance = positive_float(tolerance, "tolerance", what="a tolerance")
-        self.one_step = QP(backend, tolerance=self.tolerance, strict=strict)
+        self._decay = d
+        self.regularization = regularization
+        self._tolerance = positive_float(tolerance, "tolerance", what="a tolerance")
+        self.one_step = QP(backend, tolerance=self._tolerance, strict=strict)
         if isinstance(backend, str):
-            self.backend: QPBackend = make_backend(backend, tolerance=self.tolerance)
+            self.backend: QPBackend = make_backend(backend, tolerance=self._tolerance)
         else:
             self.backend = backend
         self.backend_name = self.one_step.backend_name
         self.name = f"mpc-{self.backend_name}"
         self.field_of_view = bool(field_of_view)
         self.strict = bool(strict)
-        self.moves = min(DEFAULT_MOVES, self.horizon) if moves == "auto" else check_moves(moves, self.horizon)
-        self._structure = _Structure(self.horizon, self.decay, self.moves)
+        self._moves = min(DEFAULT_MOVES, self._horizon) if moves == "auto" else check_moves(moves, self._horizon)
+        self._structure = _Structure(self._horizon, self._decay, self._moves)
         self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
         # The limits the planner knows, by the ids of the servo's limits (which it holds, so that no
         # other object can take an id); and the boxes of the last period's timing and limits.
@@ -266,6 +266,60 @@ class Predictive(CheckedSolver):
         self._total = 0
         self._grow: FloatArray = np.zeros(0)  # (N, n) j A for the cached timing (see _period_limits)
         self._braking_slope: FloatArray | None = None  # 2 a_max of the cached robot, None if not finite
+
+    # -- the planner's shape: fixed (it builds the condensed problem's structure) ----------------
+    @property
+    def horizon(self) -> int:
+        """N, the planned periods; fixed (it shapes the condensed problem)."""
+        return self._horizon
+
+    @horizon.setter
+    def horizon(self, value: int) -> None:
+        raise AttributeError(
+            "horizon: fixed when the planner is built (it shapes the condensed problem); build a new Predictive"
+        )
+
+    @property
+    def decay(self) -> float:
+        """The predicted target motion's decay per stage; fixed (it is in the condensed problem)."""
+        return self._decay
+
+    @decay.setter
+    def decay(self, value: float) -> None:
+        raise AttributeError(
+            "decay: fixed when the planner is built (it shapes the condensed problem); build a new Predictive"
+        )
+
+    @property
+    def moves(self) -> int:
+        """The free moves over the horizon; fixed (they shape the condensed problem)."""
+        return self._moves
+
+    @moves.setter
+    def moves(self, value: int) -> None:
+        raise AttributeError(
+            "moves: fixed when the planner is built (they shape the condensed problem); build a new Predictive"
+        )
+
+    @property
+    def tolerance(self) -> float:
+        """The backends' tolerance; fixed (the backends are built with it)."""
+        return self._tolerance
+
+    @tolerance.setter
+    def tolerance(self, value: float) -> None:
+        raise AttributeError(
+            "tolerance: fixed when the planner is built (its backends are built with it); build a new Predictive"
+        )
+
+    @property
+    def regularization(self) -> float:
+        """Relative weight of ``½ρ‖Δ‖²`` on the step changes, > 0; assigning one checks it."""
+        return self._regularization
+
+    @regularization.setter
+    def regularization(self, value: float) -> None:
+        self._regularization = positive_float(value, "regularization", what="a relative weight")
 
     # -- the plain solver interface: the one-step QP ----------------------------------------------
     def solve_trusted(
@@ -438,7 +492,7 @@ class Predictive(CheckedSolver):
         """
         ff = context.feedforward
         if ff is None:
-            return np.zeros((self.horizon, context.Z.shape[0]))
+            return np.zeros((self._horizon, context.Z.shape[0]))
         return self._structure.travel[:, None] * ff.ravel()  # the outer product, without np.outer's overhead
 
     def build_period(
@@ -475,7 +529,7 @@ class Predictive(CheckedSolver):
             applied step is ``dq_0 = v_prev (dt − tau) + u_0``.
         """
         st = self._structure
-        N = self.horizon
+        N = self._horizon
         nb = st.blocks
         ctx = context
         Z = ctx.Z
@@ -550,7 +604,7 @@ class Predictive(CheckedSolver):
         inv = 1.0 / scale
         ns = len(soft)
         total = nx + ns
-        ridge = self.regularization
+        ridge = self._regularization
         if ns == 0:
             H *= inv
             H.flat[:: nx + 1] += ridge

@@ -211,14 +211,45 @@ class QP(CheckedSolver):
                 f"backend: expected a backend name (str) or a QPBackend with solve() and reset(), got {backend!r}"
             )
         self.name = f"qp-{self.backend_name}"
-        self.regularization = reg
-        self.solver_regularization = sreg
-        self.tolerance = tol
+        self._regularization = reg
+        self._solver_regularization = sreg
+        self._tolerance = tol
         self.warm_active_set = bool(warm_active_set)
         self.polish = bool(polish)
         self.strict = bool(strict)
         self._last: FloatArray | None = None
         self._ws: WorkingSet | None = None
+
+    # -- the problem's weights and the backend's tolerance: fixed ---------------------------------
+    @property
+    def regularization(self) -> float:
+        """Relative weight of ``½ρ‖dq‖²`` in the stated objective; fixed (the rows' and the
+        backend's regularisations are derived from it)."""
+        return self._regularization
+
+    @regularization.setter
+    def regularization(self, value: float) -> None:
+        raise AttributeError(
+            "regularization: fixed when the solver is built (the backend's is derived from it); build a new QP"
+        )
+
+    @property
+    def solver_regularization(self) -> float:
+        """Relative ridge of the problem the backend solves (box only); fixed."""
+        return self._solver_regularization
+
+    @solver_regularization.setter
+    def solver_regularization(self, value: float) -> None:
+        raise AttributeError("solver_regularization: fixed when the solver is built; build a new QP")
+
+    @property
+    def tolerance(self) -> float:
+        """The backend's tolerance; fixed (the backend is built with it)."""
+        return self._tolerance
+
+    @tolerance.setter
+    def tolerance(self, value: float) -> None:
+        raise AttributeError("tolerance: fixed when the solver is built (the backend is built with it); build a new QP")
 
     def build(
         self,
@@ -258,10 +289,10 @@ class QP(CheckedSolver):
             bounds,
             check_constraints(constraints, n),
             check_terms(terms, n),
-            self.regularization * scale,
+            self._regularization * scale,
         )
-        sreg = self._row_regularization if lsq.G is not None else self.solver_regularization
-        return backend_problem(lsq, (sreg - self.regularization) * scale, scale)
+        sreg = self._row_regularization if lsq.G is not None else self._solver_regularization
+        return backend_problem(lsq, (sreg - self._regularization) * scale, scale)
 
     def solve_trusted(
         self,
@@ -329,7 +360,7 @@ class QP(CheckedSolver):
             why = "the problem overflows float range (‖Z‖² or ‖dU‖² is inf)"
             return self._safe(Z, dU, bounds, None, StepStatus.FALLBACK, why, t0, 0)
         scale = z_scale if z_scale > 1.0 else 1.0
-        rho = self.regularization * scale
+        rho = self._regularization * scale
         if constraints:
             for c in constraints:
                 if not c.h.shape[0]:  # a limit may give no rows this period: they constrain nothing
@@ -359,8 +390,8 @@ class QP(CheckedSolver):
             solution = try_working_set(p, ws)
             if solution is not None:
                 return self._done(Z, dU, bounds, p, solution, StepStatus.OPTIMAL, t0, 0, "")
-        sreg = self._row_regularization if p.G is not None else self.solver_regularization
-        problem = backend_problem(p, (sreg - self.regularization) * scale, scale)
+        sreg = self._row_regularization if p.G is not None else self._solver_regularization
+        problem = backend_problem(p, (sreg - self._regularization) * scale, scale)
         budget = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
         warm = self._last
         if warm is not None and warm.shape[0] != p.lb.shape[0]:
