@@ -148,6 +148,7 @@ class Posture(Term):
         self.null_space = bool(null_space)
         self._given = q_ref
         self.q_ref: FloatArray | None = None
+        self._read: tuple[Any, Any, Any] | None = None  # the robot, home and limits q_ref was read for
 
     def check(self, robot: Any, camera: Any) -> None:
         """Read ``q_ref`` (default the robot's home) and check it is within the position limits.
@@ -168,11 +169,13 @@ class Posture(Term):
         """
         q = robot.home if self._given is None else self._given
         self.q_ref = robot.check_within_limits(q, name="q_ref").copy()
+        self._read = (robot, robot.home, robot.limits)
 
     def compute(self, context: StepContext) -> QuadraticTerm:
         """``P = w N``, ``r = −w g N (q_ref − q)`` (``N = I`` with ``null_space=False`` or no ``Z``).
 
-        Reads ``q_ref`` first (`check`) if the servo has not.
+        Reads ``q_ref`` first (`check`) if the servo has not, or if the robot, its home or its limits
+        are not those it was read for.
 
         Parameters
         ----------
@@ -187,11 +190,14 @@ class Posture(Term):
             diagonal of ``ZᵀZ``), or ``(n,)`` the diagonal weight with ``null_space=False`` or on a
             period without ``Z`` (then ``weight`` alone); ``r``: ``(n,)`` [px²/rad].
         """
-        if self.q_ref is None:
-            self.check(context.robot, context.camera)
+        robot = context.robot
+        read = self._read
+        if read is None or read[0] is not robot or read[1] is not robot.home or read[2] is not robot.limits:
+            # First use, another robot (a term shared by two servos), or a new home or new limits.
+            self.check(robot, context.camera)
         assert self.q_ref is not None
         Z = context.Z
-        error = context.robot.difference(context.q, self.q_ref)
+        error = robot.difference(context.q, self.q_ref)
         if Z is None:
             return QuadraticTerm(np.full(error.shape[0], self.weight), (-self.weight * self.gain) * error)
         w = self.weight * mean_diagonal(Z)

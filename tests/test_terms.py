@@ -261,3 +261,33 @@ def test_the_null_space_of_a_huge_but_finite_jacobian_is_its_own() -> None:
     assert B.shape == (7, 6)
     np.testing.assert_allclose(B.T @ B, np.eye(6), atol=1e-12)
     assert np.abs((Z / 1e308) @ B).max() < 1e-12
+
+
+def test_a_posture_shared_by_two_servos_pulls_each_toward_its_own_robots_home() -> None:
+    """Review defect: `check` kept one ``q_ref`` (the last robot's home), so a Posture shared by
+    two servos pulled the first one's robot toward the second one's home; a new ``robot.home`` was
+    not seen either."""
+    from qpservo import ImageServo
+
+    first, second = pa10(), pa10()
+    second.home = ROBOT.home + 0.05
+    shared = Posture(1e-3, gain=0.5)
+    ctx_first = context(0)
+    ctx_second = make_context(
+        second, ctx_first.q, dt=0.05, camera=CAMERA, pixels=ctx_first.pixels, depths=ctx_first.depths, Z=ctx_first.Z
+    )
+    ctx_first = make_context(
+        first, ctx_first.q, dt=0.05, camera=CAMERA, pixels=ctx_first.pixels, depths=ctx_first.depths, Z=ctx_first.Z
+    )
+    target = ctx_first.pixels
+    assert target is not None
+    ImageServo(first, CAMERA, QP("daqp"), target=target, terms=(shared,))
+    ImageServo(second, CAMERA, QP("daqp"), target=target, terms=(shared,))
+    for ctx, robot in ((ctx_first, first), (ctx_second, second), (ctx_first, first)):
+        own = Posture(1e-3, gain=0.5)
+        own.check(robot, CAMERA)
+        np.testing.assert_array_equal(shared.compute(ctx).r, own.compute(ctx).r)
+    first.home = ROBOT.home - 0.03  # a new home is the new default reference
+    own = Posture(1e-3, gain=0.5)
+    own.check(first, CAMERA)
+    np.testing.assert_array_equal(shared.compute(ctx_first).r, own.compute(ctx_first).r)
