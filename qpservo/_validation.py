@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -114,3 +115,17 @@ def positive_float(value: float, name: str, *, what: str, units: str = "") -> fl
         unit_text = f" {units}" if units else ""
         raise RangeError(f"{name}: expected {what} > 0{unit_text}, got {out}")
     return out
+
+
+class FixedSettings:
+    """Mixin: the attributes named in ``_settings`` are set once, in ``__init__``, where they are
+    checked; assigning one afterwards raises `AttributeError` (build a new object instead). Other
+    attributes (caches, state) are untouched."""
+
+    _settings: ClassVar[tuple[str, ...]] = ()
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in self._settings and name in self.__dict__:
+            kind = type(self).__name__
+            raise AttributeError(f"{name}: fixed when the {kind} is built (it is checked then); build a new {kind}")
+        object.__setattr__(self, name, value)

@@ -36,7 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
+from ._validation import FixedSettings, FloatArray, as_finite_float, as_float_array, positive_float
 from .bounds import Bounds, intersect, motion_time
 from .errors import BoundsError, NonFiniteError, RangeError, ShapeError
 from .solvers.problem import DEFAULT_SOFT_WEIGHT, LinearInequality
@@ -277,7 +277,7 @@ def _constraint(fields: tuple[FloatArray | None, FloatArray | None, LinearInequa
     return tuple.__new__(Constraint, fields)
 
 
-class Limit:
+class Limit(FixedSettings):
     """Base of the limits: ``compute(context) -> Constraint`` each period.
 
     Subclasses set ``name`` and ``priority`` (the higher wins a conflict between boxes) and implement
@@ -286,7 +286,9 @@ class Limit:
     then skipped on periods without a measurement (braking steps).
 
     A user's limit's output is checked every period (shapes, finite values); the built-in limits
-    are trusted (``trusted = True``): set it only if your limit guarantees both.
+    are trusted (``trusted = True``): set it only if your limit guarantees both. A built-in limit's
+    settings (its constructor's arguments) are fixed once built: they are checked there, and a servo
+    checks them together (`check_braking`).
     """
 
     name: str = "limit"
@@ -335,6 +337,8 @@ class VelocityLimit(Limit):
     name = "velocity"
     priority = VELOCITY_PRIORITY
     trusted = True
+
+    _settings = ("scale",)
 
     def __init__(self, *, scale: float = 1.0) -> None:
         s = positive_float(scale, "scale", what="a fraction of the velocity limits")
@@ -505,6 +509,8 @@ class PositionLimit(Limit):
     priority = POSITION_PRIORITY
     trusted = True
 
+    _settings = ("braking", "deceleration")
+
     def __init__(self, *, braking: bool = False, deceleration: float = 1.0) -> None:
         self.braking = bool(braking)
         self.deceleration = _deceleration(deceleration)
@@ -656,6 +662,8 @@ class AccelerationLimit(Limit):
     priority = ACCELERATION_PRIORITY
     trusted = True
 
+    _settings = ("scale",)
+
     def __init__(self, *, scale: float = 1.0) -> None:
         s = positive_float(scale, "scale", what="a fraction of the acceleration limits")
         if s > 1.0:
@@ -734,6 +742,8 @@ class JointDamper(Limit):
     name = "damper"
     priority = DAMPER_PRIORITY
     trusted = True
+
+    _settings = ("influence", "safety", "gain")
 
     def __init__(
         self, *, influence: float | ArrayLike = 0.3, safety: float | ArrayLike = 0.05, gain: float = 1.0
@@ -844,6 +854,8 @@ class FieldOfView(Limit):
     priority = 0
     needs_image = True
     trusted = True
+
+    _settings = ("margin", "soft", "weight", "braking", "deceleration")
 
     def __init__(
         self,

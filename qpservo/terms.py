@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, positive_float
+from ._validation import FixedSettings, FloatArray, positive_float
 from .errors import NonFiniteError, RangeError, ShapeError
 from .limits import StepContext
 from .solvers.problem import QuadraticTerm, mean_diagonal
@@ -60,7 +60,7 @@ def null_space_basis(Z: FloatArray) -> FloatArray:
     return np.ascontiguousarray(Vt[rank:].T)
 
 
-class Term:
+class Term(FixedSettings):
     """Base of the objective terms: ``compute(context) -> QuadraticTerm`` each period.
 
     `check` validates a term against the robot once, when a servo is built. A user's term's output is
@@ -134,6 +134,8 @@ class Posture(Term):
 
     name = "posture"
     trusted = True
+
+    _settings = ("weight", "gain", "null_space")
 
     def __init__(
         self, weight: float = 1e-4, *, q_ref: ArrayLike | None = None, gain: float = 0.1, null_space: bool = True

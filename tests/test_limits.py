@@ -283,7 +283,8 @@ def test_field_of_view_braking_rows_scale_the_prediction_by_the_stopping_time() 
 def test_limits_shared_by_two_robots_use_each_robots_own_limits() -> None:
     """A limit object in a tuple shared by two servos (same joint count, other limits) must not keep
     the first robot's numbers: the braking field of view's a_max, the velocity box, the acceleration
-    change; and a scale assigned after use takes effect."""
+    change. A built-in limit's settings are fixed once built (a servo checks them together, as
+    `check_braking` does): assigning one raises, and a new limit is how to change it."""
     other = panda()  # 7 joints too, with other velocity and acceleration limits
     shared = (FieldOfView(margin=10.0, braking=True), VelocityLimit(), AccelerationLimit())
     for limit in shared:
@@ -312,9 +313,10 @@ def test_limits_shared_by_two_robots_use_each_robots_own_limits() -> None:
                 np.testing.assert_array_equal(got.ub, want.ub)  # type: ignore[arg-type]
     velocity = shared[1]
     assert isinstance(velocity, VelocityLimit)
-    velocity.scale = 0.5
-    ctx = pa10_context(2)
-    np.testing.assert_array_equal(velocity.compute(ctx).ub, VelocityLimit(scale=0.5).compute(ctx).ub)  # type: ignore[arg-type]
+    with pytest.raises(AttributeError, match="scale: fixed"):
+        velocity.scale = 0.5
+    assert velocity.scale == 1.0
+    velocity.extra = "a new attribute"  # only the settings are fixed  # type: ignore[attr-defined]
 
 
 def test_field_of_view_arguments() -> None:
@@ -665,35 +667,23 @@ def test_a_servo_refuses_braking_harder_than_its_acceleration_limit_allows() -> 
     assert "deceleration" not in repr(PositionLimit(braking=True))
 
 
-def test_a_braking_limit_whose_deceleration_changes_recomputes_its_bounds() -> None:
-    """The braking limits keep constants per timing and robot; a changed deceleration must not reuse them."""
-    j = 1
-    q = np.array(ROBOT.home)
-    q[j] = ROBOT.q_max[j] - 0.05
-    v_prev = np.zeros(N)
-    v_prev[j] = 0.8 * ROBOT.v_max[j]
-    ctx = make_context(ROBOT, q, dt=0.01, v_prev=v_prev)
-    reused = PositionLimit(braking=True)
-    reused.compute(ctx)
-    reused.deceleration = 0.2  # changed after a period
-    fresh = PositionLimit(braking=True, deceleration=0.2)
-    assert reused.compute(ctx).ub is not None and fresh.compute(ctx).ub is not None
-    np.testing.assert_array_equal(reused.compute(ctx).ub, fresh.compute(ctx).ub)
-    # The field of view's stopping time, the same way.
-    rng = np.random.default_rng(2)
-    qf = np.clip(ROBOT.home + rng.normal(0.0, 0.1, N), ROBOT.q_min, ROBOT.q_max)
-    T = ROBOT.camera_pose(qf)
-    points = np.array([[0.0, 0.0, 0.5], [0.05, 0.0, 0.5]]) @ T[:3, :3].T + T[:3, 3]
-    task = image_task(ROBOT, CAMERA, qf, points, depth=0.5)
-    fctx = make_context(
-        ROBOT, qf, dt=0.01, v_prev=v_prev, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z
+def test_a_braking_limits_deceleration_is_fixed_once_built() -> None:
+    """The braking limits keep constants per timing, robot and deceleration, and a servo checks the
+    deceleration against its acceleration limit when it is built (`check_braking`): assigning a new
+    deceleration later would bypass that check, so it raises; a new limit (given to the servo's
+    ``limits``, which checks it) is the way."""
+    from qpservo import QP, ImageServo
+
+    for limit in (PositionLimit(braking=True), FieldOfView(braking=True)):
+        with pytest.raises(AttributeError, match="deceleration: fixed"):
+            limit.deceleration = 0.2
+        assert limit.deceleration == 1.0
+    servo = ImageServo(
+        ROBOT, CAMERA, QP("daqp"), target=[[512.0, 384.0]], limits=(VelocityLimit(), AccelerationLimit(scale=0.5))
     )
-    fov = FieldOfView(braking=True)
-    fov.compute(fctx)
-    fov.deceleration = 0.5
-    again, new = fov.compute(fctx).rows, FieldOfView(braking=True, deceleration=0.5).compute(fctx).rows
-    assert again is not None and new is not None
-    np.testing.assert_array_equal(again.G, new.G)
+    with pytest.raises(RangeError, match="deceleration"):
+        servo.limits = (VelocityLimit(), AccelerationLimit(scale=0.5), PositionLimit(braking=True))
+    servo.limits = (VelocityLimit(), AccelerationLimit(scale=0.5), PositionLimit(braking=True, deceleration=0.5))
 
 
 def _stopping_distance_closed(v: float, accel: float, dt: float, span: float) -> float:
@@ -750,3 +740,31 @@ def test_a_joint_damper_takes_distances_per_joint_not_matrices() -> None:
             JointDamper(influence=influence)
     with pytest.raises(ShapeError, match="safety"):
         JointDamper(safety=np.full((7, 1), 0.01))
+
+
+@pytest.mark.parametrize(
+    ("make", "setting", "value"),
+    [
+        (VelocityLimit, "scale", 2.0),
+        (AccelerationLimit, "scale", 2.0),
+        (lambda: PositionLimit(braking=True), "braking", False),
+        (lambda: PositionLimit(braking=True), "deceleration", 0.5),
+        (JointDamper, "influence", 0.01),
+        (JointDamper, "safety", 0.5),
+        (JointDamper, "gain", 10.0),
+        (FieldOfView, "margin", -5.0),
+        (FieldOfView, "soft", False),
+        (FieldOfView, "weight", 0.0),
+        (FieldOfView, "braking", True),
+        (FieldOfView, "deceleration", 2.0),
+    ],
+)
+def test_a_built_in_limits_settings_are_fixed_once_built(make, setting: str, value: object) -> None:  # type: ignore[no-untyped-def]
+    """Its constructor checks every setting (``scale`` in (0, 1], ``margin`` >= 0, ...) and a servo
+    checks them together; assigning one afterwards would skip both (``scale = 2.0`` would allow
+    twice the velocity limits), so it raises and the limit keeps its value."""
+    limit = make()
+    before = getattr(limit, setting)
+    with pytest.raises(AttributeError, match=f"{setting}: fixed when the {type(limit).__name__} is built"):
+        setattr(limit, setting, value)
+    assert getattr(limit, setting) == before

@@ -262,8 +262,8 @@ def _arrays(problem):  # type: ignore[no-untyped-def]
 
 def test_the_planner_sees_limits_that_change_between_periods() -> None:
     """The planner keeps what it derives from the robot's limits and the servo's limits for the
-    period's timing; a new `JointLimits` on the same robot, another scale, or another limit in the
-    same list must give the problem a fresh planner builds (it gave the old one's)."""
+    period's timing; a new `JointLimits` on the same robot, or another limit (another scale) in the
+    same list, must give the problem a fresh planner builds (it gave the old one's)."""
     robot = pa10()
     ctx, _, _, _ = period(3)
     ctx = dataclasses.replace(ctx, robot=robot)
@@ -277,8 +277,7 @@ def test_the_planner_sees_limits_that_change_between_periods() -> None:
     last = problem(mpc)
     changes = (
         lambda: setattr(robot, "limits", dataclasses.replace(robot.limits, a_max=0.5 * robot.limits.a_max)),
-        lambda: setattr(limits[0], "scale", 0.5),
-        lambda: setattr(limits[2], "scale", 0.25),
+        lambda: limits.__setitem__(0, VelocityLimit(scale=0.5)),
         lambda: limits.__setitem__(2, AccelerationLimit(scale=0.8)),
     )
     for change in changes:

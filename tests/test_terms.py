@@ -291,3 +291,10 @@ def test_a_posture_shared_by_two_servos_pulls_each_toward_its_own_robots_home() 
     own = Posture(1e-3, gain=0.5)
     own.check(first, CAMERA)
     np.testing.assert_array_equal(shared.compute(ctx_first).r, own.compute(ctx_first).r)
+
+
+@pytest.mark.parametrize(("setting", "value"), [("weight", -1.0), ("gain", 5.0), ("null_space", "no")])
+def test_the_postures_settings_are_fixed_once_built(setting: str, value: object) -> None:
+    posture = Posture(1e-3)
+    with pytest.raises(AttributeError, match=f"{setting}: fixed when the Posture is built"):
+        setattr(posture, setting, value)
