@@ -127,7 +127,8 @@ class ImageServo:
     Notes
     -----
     The robot's limits and the camera's intrinsics are read here: build a new servo after changing
-    them (``robot``, ``camera``, ``depth`` and ``interaction`` cannot be reassigned). Assigning
+    them (``robot``, ``camera``, ``depth``, ``depth_estimator`` and ``interaction`` cannot be
+    reassigned). Assigning
     ``solver``, ``limits``, ``terms``, ``target`` (same shape), ``gain`` or ``feedforward`` takes
     effect at the next period, checked as the constructor checks it.
     """
@@ -168,7 +169,7 @@ class ImageServo:
         self._fixed: FloatArray | None = None if d is None else np.full(self._n, d)
         if depth_estimator is not None and not self._estimated_depth:
             raise RangeError('depth_estimator: only used with depth="estimated"')
-        self.depth_estimator: DepthEstimator | None = (
+        self._depth_estimator: DepthEstimator | None = (
             (depth_estimator if depth_estimator is not None else DepthEstimator(0.5)) if self._estimated_depth else None
         )
         self.feedforward = feedforward  # checked, and observation switched on, by the property
@@ -234,6 +235,17 @@ class ImageServo:
     def depth(self, value: Depth) -> None:
         raise AttributeError(
             "depth: fixed when the servo is built (it sets up the depth estimate); build a new ImageServo"
+        )
+
+    @property
+    def depth_estimator(self) -> DepthEstimator | None:
+        """The online depth estimate of ``depth="estimated"`` (None otherwise); fixed."""
+        return self._depth_estimator
+
+    @depth_estimator.setter
+    def depth_estimator(self, value: DepthEstimator | None) -> None:
+        raise AttributeError(
+            'depth_estimator: fixed when the servo is built (it goes with depth="estimated"); build a new ImageServo'
         )
 
     @property
@@ -371,8 +383,8 @@ class ImageServo:
         self._previous = None
         if self.feedforward is not None:
             self.feedforward.reset()
-        if self.depth_estimator is not None:
-            self.depth_estimator.reset()
+        if self._depth_estimator is not None:
+            self._depth_estimator.reset()
 
     def hold(self) -> None:
         """Record that the robot held still this period (no command went out in time): the next period
@@ -555,10 +567,10 @@ class ImageServo:
         """Feed the estimators this period's pixels and the last period's own motion; the depths to use
         and the predicted target motion."""
         previous = self._previous
-        if self.depth_estimator is not None:
+        if self._depth_estimator is not None:
             if previous is not None:
-                self.depth_estimator.update(previous[0], uv, previous[1], self._camera)
-            z = self.depth_estimator.depths_for(self._n)
+                self._depth_estimator.update(previous[0], uv, previous[1], self._camera)
+            z = self._depth_estimator.depths_for(self._n)
         else:
             z = self._fixed if self._fixed is not None else self._depths(depths)
         estimate = None

@@ -278,10 +278,12 @@ def test_assigning_the_target_or_gain_checks_it_and_takes_effect() -> None:
         servo.gain = -1.0
 
 
-@pytest.mark.parametrize("name", ["robot", "camera", "depth", "interaction"])
+@pytest.mark.parametrize("name", ["robot", "camera", "depth", "depth_estimator", "interaction"])
 def test_what_the_servo_is_built_on_cannot_be_reassigned(name: str) -> None:
-    """The robot, camera, depth mode and interaction are read into the servo's workspace when it is
-    built (intrinsics, dimensions, the depth estimate): assigning one would have been ignored."""
+    """The robot, camera, depth mode, depth estimator and interaction are read into the servo's
+    workspace when it is built (intrinsics, dimensions, the depth estimate): assigning one was
+    ignored, or worse: a depth estimator assigned to a servo of fixed depth with a feedforward
+    estimate replaced its fixed depths by the estimator's."""
     robot, camera = pa10(), pa10_camera()
     servo = ImageServo(robot, camera, QP("daqp"), target=_start_pixels())
     with pytest.raises(AttributeError, match=f"{name}: fixed"):
