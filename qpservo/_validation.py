@@ -117,6 +117,29 @@ def positive_float(value: float, name: str, *, what: str, units: str = "") -> fl
     return out
 
 
+def fixed_attribute(name: str, owner: object, role: str, why: str = "") -> AttributeError:
+    """The error for assigning an attribute that is fixed once its owner is built.
+
+    Parameters
+    ----------
+    name
+        The attribute.
+    owner
+        The object it belongs to (its type names what to build instead).
+    role
+        What the owner is, in words ("servo", "robot", "solver", ...).
+    why
+        Why it is fixed (what reads it when the owner is built), or "".
+
+    Returns
+    -------
+    AttributeError
+        ``"{name}: fixed when the {role} is built ({why}); build a new {type}"``.
+    """
+    reason = f" ({why})" if why else ""
+    return AttributeError(f"{name}: fixed when the {role} is built{reason}; build a new {type(owner).__name__}")
+
+
 class FixedSettings:
     """Mixin: the attributes named in ``_settings`` are set once, in ``__init__``, where they are
     checked; assigning one afterwards raises `AttributeError` (build a new object instead). Other
@@ -126,6 +149,5 @@ class FixedSettings:
 
     def __setattr__(self, name: str, value: Any) -> None:
         if name in self._settings and name in self.__dict__:
-            kind = type(self).__name__
-            raise AttributeError(f"{name}: fixed when the {kind} is built (it is checked then); build a new {kind}")
+            raise fixed_attribute(name, self, type(self).__name__, "it is checked then")
         object.__setattr__(self, name, value)

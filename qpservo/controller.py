@@ -18,7 +18,15 @@ from typing import Any, Literal, NamedTuple, cast
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array, matrix_fast, positive_float, vector_fast
+from ._validation import (
+    FloatArray,
+    as_finite_float,
+    as_float_array,
+    fixed_attribute,
+    matrix_fast,
+    positive_float,
+    vector_fast,
+)
 from .bounds import MIN_SPAN, Bounds, motion_time
 from .camera import Camera, point_interaction
 from .errors import DepthError, NonFiniteError, RangeError, ShapeError
@@ -211,9 +219,7 @@ class ImageServo:
 
     @robot.setter
     def robot(self, value: Robot) -> None:
-        raise AttributeError(
-            "robot: fixed when the servo is built (its dimensions and limits are read then); build a new ImageServo"
-        )
+        raise fixed_attribute("robot", self, "servo", "its dimensions and limits are read then")
 
     @property
     def camera(self) -> Camera:
@@ -222,9 +228,7 @@ class ImageServo:
 
     @camera.setter
     def camera(self, value: Camera) -> None:
-        raise AttributeError(
-            "camera: fixed when the servo is built (its intrinsics are read then); build a new ImageServo"
-        )
+        raise fixed_attribute("camera", self, "servo", "its intrinsics are read then")
 
     @property
     def depth(self) -> Depth:
@@ -233,9 +237,7 @@ class ImageServo:
 
     @depth.setter
     def depth(self, value: Depth) -> None:
-        raise AttributeError(
-            "depth: fixed when the servo is built (it sets up the depth estimate); build a new ImageServo"
-        )
+        raise fixed_attribute("depth", self, "servo", "it sets up the depth estimate")
 
     @property
     def depth_estimator(self) -> DepthEstimator | None:
@@ -244,9 +246,7 @@ class ImageServo:
 
     @depth_estimator.setter
     def depth_estimator(self, value: DepthEstimator | None) -> None:
-        raise AttributeError(
-            'depth_estimator: fixed when the servo is built (it goes with depth="estimated"); build a new ImageServo'
-        )
+        raise fixed_attribute("depth_estimator", self, "servo", 'it goes with depth="estimated"')
 
     @property
     def interaction(self) -> Interaction:
@@ -255,7 +255,7 @@ class ImageServo:
 
     @interaction.setter
     def interaction(self, value: Interaction) -> None:
-        raise AttributeError("interaction: fixed when the servo is built; build a new ImageServo")
+        raise fixed_attribute("interaction", self, "servo")
 
     # -- what may change between periods, checked on assignment ----------------------------------
     @property

@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array, vector_fast
+from ._validation import FloatArray, as_finite_float, as_float_array, fixed_attribute, vector_fast
 from .errors import JointLimitError, MissingFileError, ModelError, NonFiniteError, RangeError, ShapeError
 
 __all__ = ["JointLimits", "Robot"]
@@ -215,7 +215,7 @@ class Robot:
 
     @model.setter
     def model(self, value: pin.Model) -> None:
-        raise AttributeError("model: fixed when the robot is built; build a new Robot")
+        raise fixed_attribute("model", self, "robot")
 
     @property
     def data(self) -> pin.Data:
@@ -224,7 +224,7 @@ class Robot:
 
     @data.setter
     def data(self, value: pin.Data) -> None:
-        raise AttributeError("data: the robot's own Pinocchio workspace, fixed; build a new Robot")
+        raise fixed_attribute("data", self, "robot", "the robot's own Pinocchio workspace")
 
     @property
     def camera_frame(self) -> str:
@@ -233,9 +233,7 @@ class Robot:
 
     @camera_frame.setter
     def camera_frame(self, value: str) -> None:
-        raise AttributeError(
-            "camera_frame: fixed when the robot is built (its frame id is read then); build a new Robot"
-        )
+        raise fixed_attribute("camera_frame", self, "robot", "its frame id is read then")
 
     @property
     def tool_frame(self) -> str:
@@ -244,7 +242,7 @@ class Robot:
 
     @tool_frame.setter
     def tool_frame(self, value: str) -> None:
-        raise AttributeError("tool_frame: fixed when the robot is built (its frame id is read then); build a new Robot")
+        raise fixed_attribute("tool_frame", self, "robot", "its frame id is read then")
 
     # -- limits and home: may change, checked on assignment ----------------------------------------
     @property

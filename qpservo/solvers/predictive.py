@@ -38,7 +38,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_float, positive_float
+from .._validation import FloatArray, as_finite_float, fixed_attribute, positive_float
 from ..bounds import Bounds
 from ..errors import QpservoError, RangeError, SolverError
 from .backends import QPBackend, make_backend
@@ -275,9 +275,7 @@ class Predictive(CheckedSolver):
 
     @horizon.setter
     def horizon(self, value: int) -> None:
-        raise AttributeError(
-            "horizon: fixed when the planner is built (it shapes the condensed problem); build a new Predictive"
-        )
+        raise fixed_attribute("horizon", self, "planner", "it shapes the condensed problem")
 
     @property
     def decay(self) -> float:
@@ -286,9 +284,7 @@ class Predictive(CheckedSolver):
 
     @decay.setter
     def decay(self, value: float) -> None:
-        raise AttributeError(
-            "decay: fixed when the planner is built (it shapes the condensed problem); build a new Predictive"
-        )
+        raise fixed_attribute("decay", self, "planner", "it shapes the condensed problem")
 
     @property
     def moves(self) -> int:
@@ -297,9 +293,7 @@ class Predictive(CheckedSolver):
 
     @moves.setter
     def moves(self, value: int) -> None:
-        raise AttributeError(
-            "moves: fixed when the planner is built (they shape the condensed problem); build a new Predictive"
-        )
+        raise fixed_attribute("moves", self, "planner", "they shape the condensed problem")
 
     @property
     def tolerance(self) -> float:
@@ -308,9 +302,7 @@ class Predictive(CheckedSolver):
 
     @tolerance.setter
     def tolerance(self, value: float) -> None:
-        raise AttributeError(
-            "tolerance: fixed when the planner is built (its backends are built with it); build a new Predictive"
-        )
+        raise fixed_attribute("tolerance", self, "planner", "its backends are built with it")
 
     @property
     def regularization(self) -> float:

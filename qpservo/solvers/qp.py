@@ -46,7 +46,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_float, positive_float
+from .._validation import FloatArray, as_finite_float, fixed_attribute, positive_float
 from ..bounds import Bounds
 from ..errors import RangeError, SolverError, UnknownBackendError
 from .active_set import ROW_TOL, Solution, WorkingSet, polish, try_working_set, working_set_of
@@ -229,9 +229,7 @@ class QP(CheckedSolver):
 
     @regularization.setter
     def regularization(self, value: float) -> None:
-        raise AttributeError(
-            "regularization: fixed when the solver is built (the backend's is derived from it); build a new QP"
-        )
+        raise fixed_attribute("regularization", self, "solver", "the backend's is derived from it")
 
     @property
     def solver_regularization(self) -> float:
@@ -240,7 +238,7 @@ class QP(CheckedSolver):
 
     @solver_regularization.setter
     def solver_regularization(self, value: float) -> None:
-        raise AttributeError("solver_regularization: fixed when the solver is built; build a new QP")
+        raise fixed_attribute("solver_regularization", self, "solver")
 
     @property
     def tolerance(self) -> float:
@@ -249,7 +247,7 @@ class QP(CheckedSolver):
 
     @tolerance.setter
     def tolerance(self, value: float) -> None:
-        raise AttributeError("tolerance: fixed when the solver is built (the backend is built with it); build a new QP")
+        raise fixed_attribute("tolerance", self, "solver", "the backend is built with it")
 
     def build(
         self,
