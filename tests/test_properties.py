@@ -306,3 +306,79 @@ def test_simulate_with_faults_runs_to_the_end_inside_the_limits(
     assert trace.steps == 25
     assert np.isfinite(trace.dq).all()
     assert s["velocity_violations"] == 0 and s["position_violations"] == 0
+
+
+# -- what may be assigned after construction --------------------------------------------------------
+any_number = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(min_value=-10.0, max_value=10.0),
+    st.integers(-5, 5),
+    st.just("1.0"),
+    st.none(),
+)
+
+
+@LOOP_SETTINGS
+@given(
+    gain=any_number,
+    shift=st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=0, max_size=8),
+    home=st.floats(-1.0, 1.0),
+    scale=st.floats(0.05, 1.0),
+)
+def test_assigning_servo_and_robot_attributes_gives_a_typed_error_or_a_safe_step(
+    gain: object, shift: list[float], home: float, scale: float
+) -> None:
+    """Whatever is assigned to a servo's gain, target and limits and to its robot's home, the
+    assignment raises a typed error naming the attribute, or the next step is finite and inside its
+    bounds; a refused assignment leaves the old value."""
+    from qpservo.errors import JointLimitError, RangeError
+
+    robot = pa10()
+    target = np.array([[563.9, 458.1], [600.0, 440.0]])
+    servo = ImageServo(robot, CAMERA, QP("daqp"), target=target)
+    old_gain = servo.gain
+    try:
+        servo.gain = gain  # type: ignore[assignment]
+    except (RangeError, NonFiniteError, ShapeError) as exc:
+        assert "gain" in str(exc)
+        assert servo.gain == old_gain
+    new = np.array(shift + [0.0] * 4)[:4].reshape(2, 2) + target
+    old_target = servo.target
+    try:
+        servo.target = new if len(shift) != 3 else new[:1]
+    except (NonFiniteError, ShapeError) as exc:
+        assert "target" in str(exc)
+        assert servo.target is old_target
+    old_home = robot.home
+    try:
+        robot.home = robot.home + home
+    except JointLimitError as exc:
+        assert "home" in str(exc)
+        assert robot.home is old_home
+    servo.limits = (VelocityLimit(scale=scale), PositionLimit(braking=True), AccelerationLimit())
+    out = servo.step(robot.home, target + 7.0, dt=0.01)
+    assert np.isfinite(out.step.dq).all()
+    assert out.bounds.contains(out.step.dq, tol=0.0)
+
+
+@SETTINGS
+@given(process=any_number, measurement=any_number, drift=st.floats(-50.0, 50.0))
+def test_assigning_the_kalman_noises_gives_a_typed_error_or_finite_predictions(
+    process: object, measurement: object, drift: float
+) -> None:
+    from qpservo.errors import RangeError
+    from qpservo.estimation import ConstantVelocityKalman
+
+    kf = ConstantVelocityKalman()
+    for name, value in (("process_noise", process), ("measurement_noise", measurement)):
+        before = getattr(kf, name)
+        try:
+            setattr(kf, name, value)
+        except (RangeError, NonFiniteError, ShapeError) as exc:
+            assert name in str(exc)
+            assert getattr(kf, name) == before
+    pixels = np.array([[500.0, 400.0], [520.0, 410.0]])
+    for k in range(6):
+        kf.update(pixels + k * drift, np.zeros((2, 2)))
+    predicted = kf.predict()
+    assert predicted is not None and np.isfinite(predicted).all()
