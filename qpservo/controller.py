@@ -517,9 +517,9 @@ class ImageServo:
                 raise DepthError(f"depths: expected finite depths > 0 m, got {z.tolist()}")
             if keep.all():
                 raise NonFiniteError(
-                    "pixels, depths, gain: the image Jacobian or error overflows float range; "
-                    f"pixels {uv.tolist()} [px], depths {z.tolist()} [m] or gain {self._gain} are "
-                    "too large or too small"
+                    "pixels, target, depths, gain: the image Jacobian or error overflows float range; "
+                    f"pixels {uv.tolist()} [px], target {self._target.tolist()} [px], depths {z.tolist()} [m] "
+                    f"or gain {self._gain} are too large or too small"
                 )
             uv, z, target, ff, Z, dU = self._subset(keep, uv, z, ff, J)
         ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self._camera, target, ff)

@@ -32,6 +32,7 @@ from .errors import NonFiniteError, RangeError, ShapeError
 
 __all__ = [
     "MAX_NOISE",
+    "MIN_NOISE",
     "ConstantVelocityKalman",
     "DepthEstimator",
     "FiniteDifference",
@@ -75,12 +76,22 @@ MAX_NOISE = 1e6
 """The largest noise a filter accepts [px, 1/m]: a million pixels is a thousand images; beyond, the
 filters' variances and gains leave the range where their arithmetic holds."""
 
+MIN_NOISE = 1e-150
+"""The smallest noise `ConstantVelocityKalman` accepts [px]: below it the variances (its square)
+underflow to 0, and with both noises there the filter's innovation variance is 0."""
 
-def _check_noise_ceiling(noises: tuple[tuple[str, float], ...], units: str) -> None:
-    """A `RangeError` naming the first of the ``(name, value)`` noises above `MAX_NOISE`."""
+
+def _check_noise_ceiling(noises: tuple[tuple[str, float], ...], units: str, *, floor: bool = False) -> None:
+    """A `RangeError` naming the first of the ``(name, value)`` noises above `MAX_NOISE` (or, with
+    ``floor``, below `MIN_NOISE`)."""
     for name, value in noises:
         if value > MAX_NOISE:
             raise RangeError(f"{name}: expected a standard deviation of at most {MAX_NOISE:g}{units}, got {value}")
+        if floor and value < MIN_NOISE:
+            raise RangeError(
+                f"{name}: expected a standard deviation of at least {MIN_NOISE:g}{units} (its variance would "
+                f"underflow to 0), got {value}"
+            )
 
 
 _GATE = 16.0  # χ² with 2 degrees of freedom: beyond 4σ an innovation is a change of the target's motion
@@ -208,9 +219,9 @@ class ConstantVelocityKalman:
     Parameters
     ----------
     process_noise
-        Standard deviation of the target's image acceleration [px/period²], in (0, `MAX_NOISE`].
+        Standard deviation of the target's image acceleration [px/period²], in [`MIN_NOISE`, `MAX_NOISE`].
     measurement_noise
-        Standard deviation of a pixel measurement [px], in (0, `MAX_NOISE`].
+        Standard deviation of a pixel measurement [px], in [`MIN_NOISE`, `MAX_NOISE`].
     jump
         An innovation larger than this [px] restarts the filter (a jump, an outlier); > 0. The first
         update after a start is not gated: it is what sets the velocity.
@@ -231,7 +242,7 @@ class ConstantVelocityKalman:
     @process_noise.setter
     def process_noise(self, value: float) -> None:
         q = positive_float(value, "process_noise", what="a standard deviation", units="px")
-        _check_noise_ceiling((("process_noise", q),), " px")
+        _check_noise_ceiling((("process_noise", q),), " px", floor=True)
         self._process_noise = q
         q2 = q**2
         self._Q = (0.25 * q2, 0.5 * q2, q2)  # the white-acceleration process noise, [[¼, ½], [½, 1]] q²
@@ -245,7 +256,7 @@ class ConstantVelocityKalman:
     @measurement_noise.setter
     def measurement_noise(self, value: float) -> None:
         r = positive_float(value, "measurement_noise", what="a standard deviation", units="px")
-        _check_noise_ceiling((("measurement_noise", r),), " px")
+        _check_noise_ceiling((("measurement_noise", r),), " px", floor=True)
         self._measurement_noise = r
         self._R = r**2
 

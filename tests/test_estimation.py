@@ -361,3 +361,19 @@ def test_assigning_the_kalman_noises_checks_them_and_takes_effect() -> None:
         with pytest.raises(error, match=name):
             setattr(changed, name, bad)
     assert (changed.process_noise, changed.measurement_noise) == (4.0, 2.0)
+
+
+def test_kalman_noises_too_small_to_square_are_refused() -> None:
+    """Noises of 6e-175 px (found by hypothesis) were accepted; their variances underflow to 0, and
+    the update then divided by a zero innovation variance (ZeroDivisionError). The smallest accepted
+    noise, `MIN_NOISE`, still filters."""
+    from qpservo.estimation import MIN_NOISE
+
+    for name in ("process_noise", "measurement_noise"):
+        with pytest.raises(RangeError, match=f"{name}: expected a standard deviation of at least"):
+            ConstantVelocityKalman(**{name: 6.217372796150904e-175})
+    kf = ConstantVelocityKalman(process_noise=MIN_NOISE, measurement_noise=MIN_NOISE)
+    pixels = np.array([[500.0, 400.0]])
+    for k in range(20):
+        kf.update(pixels + 3.0 * k, np.zeros((1, 2)))
+    np.testing.assert_allclose(kf.predict(), [[3.0, 3.0]])

@@ -318,6 +318,9 @@ any_number = st.one_of(
 )
 
 
+@pytest.mark.filterwarnings(  # a gain near float's range overflows in numpy first (see the note in the test)
+    "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning"
+)
 @LOOP_SETTINGS
 @given(
     gain=any_number,
@@ -330,7 +333,9 @@ def test_assigning_servo_and_robot_attributes_gives_a_typed_error_or_a_safe_step
 ) -> None:
     """Whatever is assigned to a servo's gain, target and limits and to its robot's home, the
     assignment raises a typed error naming the attribute, or the next step is finite and inside its
-    bounds; a refused assignment leaves the old value."""
+    bounds; a refused assignment leaves the old value. A gain or target accepted but so large that
+    the error overflows float range (1e153 and up) is named when the step raises, as a gain given at
+    construction is (`test_target_depth_gain_and_timing_are_named_when_wrong`)."""
     from qpservo.errors import JointLimitError, RangeError
 
     robot = pa10()
@@ -356,7 +361,12 @@ def test_assigning_servo_and_robot_attributes_gives_a_typed_error_or_a_safe_step
         assert "home" in str(exc)
         assert robot.home is old_home
     servo.limits = (VelocityLimit(scale=scale), PositionLimit(braking=True), AccelerationLimit())
-    out = servo.step(robot.home, target + 7.0, dt=0.01)
+    try:
+        out = servo.step(robot.home, target + 7.0, dt=0.01)
+    except NonFiniteError as exc:
+        assert "gain" in str(exc) and "target" in str(exc)
+        assert servo.gain * float(np.abs(servo.target).max()) > 1e150  # λ (target − pixels) past 1e154
+        return
     assert np.isfinite(out.step.dq).all()
     assert out.bounds.contains(out.step.dq, tol=0.0)
 
