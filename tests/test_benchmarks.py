@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import step_timing, vision, vision_loop
+from benchmarks import horizon, step_timing, vision, vision_loop
 
 
 def test_step_timing_writes_its_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -30,6 +30,24 @@ def test_step_timing_rejects_bad_flags() -> None:
     for flags in (["--dt", "-1"], ["--points", "2"], ["--repeat", "0"]):
         with pytest.raises(SystemExit) as info:
             step_timing.main(flags)
+        assert info.value.code == 2
+
+
+def test_horizon_benchmark_measures_the_lookahead_against_the_fixed_horizon(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "lookahead.md"
+    assert horizon.main(["--lookaheads", "0.2", "--markdown", str(out)]) == 0
+    text = out.read_text()
+    assert text == capsys.readouterr().out
+    rows = [line for line in text.splitlines() if line.startswith("| fixed") or line.startswith("| auto")]
+    assert rows[0].startswith("| fixed N = 10 | 10 / 10 / 10 |")
+    assert rows[1].startswith("| auto, T = 0.2 s **(default)** | 10 / 10 / 20 |")
+    fixed, auto = (float(row.split("|")[4]) for row in rows)  # the worst run's RMS ratio
+    assert auto <= 1.1 < fixed
+    for flags in (["--lookaheads", "0"], ["--lookaheads", "x"], ["--lookaheads", "inf"]):
+        with pytest.raises(SystemExit) as info:
+            horizon.main(flags)
         assert info.value.code == 2
 
 

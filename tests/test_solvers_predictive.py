@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qpservo import ImageServo, pa10, pa10_camera, simulate
-from qpservo.errors import RangeError, SolverError
+from qpservo.errors import NonFiniteError, QpservoError, RangeError, ShapeError, SolverError
 from qpservo.estimation import ConstantVelocityKalman
 from qpservo.limits import AccelerationLimit, FieldOfView, PositionLimit, StepContext, VelocityLimit, bounds_from_limits
 from qpservo.solvers import QP, BackendResult, Predictive, StepStatus
@@ -235,10 +235,10 @@ def test_the_predictive_step_halves_the_rms_error_under_acceleration_limits(acce
     rms = [m["rms_error_after_start_px"] / b["rms_error_after_start_px"] for b, m in acceleration_runs]
     worst = [m["max_error_after_start_px"] / b["max_error_after_start_px"] for b, m in acceleration_runs]
     assert math.exp(np.mean(np.log(rms))) <= 0.5
-    # Where the one-step servo loses the marker, its error over the steps it still sees is what is
-    # compared: fast at 10 ms, 1 point, it loses 16 steps that the predictive step keeps (ratio 1.21).
-    assert max(rms) <= 1.25
-    assert math.exp(np.mean(np.log(worst))) <= 0.7
+    # Issue 11's worst run: at most 1.1 (the auto horizon's 20 periods at 10 ms; 10 gave 1.21 on
+    # fast, 1 point, where the one-step servo loses 16 steps and their errors go uncounted).
+    assert max(rms) <= 1.1
+    assert math.exp(np.mean(np.log(worst))) <= 0.65
     for base, mpc in acceleration_runs:
         for key in ("velocity_violations", "position_violations", "acceleration_violations"):
             assert mpc[key] == 0
@@ -291,7 +291,7 @@ def test_the_planner_sees_limits_that_change_between_periods() -> None:
         last = mine
 
 
-@pytest.mark.parametrize("name", ["horizon", "decay", "moves", "tolerance"])
+@pytest.mark.parametrize("name", ["horizon", "decay", "moves", "tolerance", "lookahead"])
 def test_the_planners_shape_cannot_be_reassigned(name: str) -> None:
     """Review defect: ``mpc.horizon = 5`` left the condensed problem's structure at the old horizon
     (the next build failed on shapes, and the step fell back, unexplained)."""
@@ -302,3 +302,75 @@ def test_the_planners_shape_cannot_be_reassigned(name: str) -> None:
     assert mpc.regularization == 1e-6
     with pytest.raises(RangeError, match="regularization"):
         mpc.regularization = -1.0
+
+
+def test_the_auto_horizon_spans_the_lookahead_within_its_floor_and_cap() -> None:
+    mpc = Predictive()
+    assert mpc.lookahead == 0.2 and mpc.horizon == 10 and mpc.moves == 5
+    assert [mpc.horizon_at(dt) for dt in (1.0, 0.05, 0.02, 0.015, 0.01, 0.005, 0.001)] == [10, 10, 10, 14, 20, 40, 40]
+    assert Predictive(lookahead=0.5).horizon_at(0.02) == 25
+    fixed = Predictive(7)
+    assert fixed.lookahead is None and fixed.horizon_at(0.001) == 7
+    assert "lookahead=0.2" in repr(mpc) and "horizon='auto'" in repr(mpc) and "lookahead" not in repr(fixed)
+
+
+def test_the_auto_horizon_plans_what_a_fixed_horizon_of_as_many_periods_plans() -> None:
+    ctx, bounds, rows, dU = period(2, dt=0.01, near_limit=True)
+    auto, fixed = Predictive(), Predictive(20)
+    for a, b in zip(
+        _arrays(auto.build_period(ctx, bounds, rows, limits=ACC)),
+        _arrays(fixed.build_period(ctx, bounds, rows, limits=ACC)),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    assert auto.horizon == 20
+    one = auto.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    two = fixed.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    np.testing.assert_array_equal(one.dq, two.dq)
+
+
+def test_a_jittering_period_keeps_the_auto_horizon_and_a_new_one_changes_it() -> None:
+    mpc = Predictive()
+
+    def plan(dt: float) -> int:
+        ctx, bounds, rows, dU = period(1, dt=dt)
+        step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+        assert step.status is StepStatus.OPTIMAL
+        assert np.all((bounds.lb <= step.dq) & (step.dq <= bounds.ub))
+        return mpc.horizon
+
+    assert plan(0.01) == 20
+    assert [plan(dt) for dt in (0.00999, 0.01001, 0.0099, 0.0101)] == [20] * 4  # 21 or 20 wanted: kept
+    assert plan(0.005) == 40
+    assert plan(0.05) == 10
+    mpc.reset()
+    assert plan(0.00999) == 21  # after a reset the period's own horizon, exactly
+
+
+@pytest.mark.parametrize(
+    ("lookahead", "error"),
+    [(0.0, RangeError), (-0.1, RangeError), (math.nan, NonFiniteError), (math.inf, NonFiniteError), ("s", ShapeError)],
+)
+def test_a_lookahead_must_be_a_positive_time(lookahead, error) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(error, match="lookahead"):
+        Predictive(lookahead=lookahead)
+
+
+def test_a_lookahead_needs_the_auto_horizon_and_a_period_must_be_positive() -> None:
+    with pytest.raises(RangeError, match="lookahead: only with horizon='auto'"):
+        Predictive(5, lookahead=0.2)
+    for dt in (0.0, -0.01, math.nan, math.inf):
+        with pytest.raises(QpservoError, match="dt"):
+            Predictive().horizon_at(dt)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.sampled_from([0.05, 0.02, 0.0125, 0.01, 0.00999, 0.0101, 0.005, 0.004]), min_size=1, max_size=6))
+def test_whatever_the_periods_the_auto_horizon_stays_near_its_own_and_the_step_in_its_box(periods) -> None:  # type: ignore[no-untyped-def]
+    mpc = Predictive()
+    for i, dt in enumerate(periods):
+        ctx, bounds, rows, dU = period(i, dt=dt)
+        step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+        assert np.isfinite(step.dq).all()
+        assert np.all((bounds.lb <= step.dq) & (step.dq <= bounds.ub))
+        assert abs(mpc.horizon - mpc.horizon_at(dt)) <= 1 and 10 <= mpc.horizon <= 40

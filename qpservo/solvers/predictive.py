@@ -51,7 +51,9 @@ from .qp import QP
 __all__ = [
     "DEFAULT_DECAY",
     "DEFAULT_HORIZON",
+    "DEFAULT_LOOKAHEAD",
     "DEFAULT_MOVES",
+    "MAX_AUTO_HORIZON",
     "MAX_HORIZON",
     "Predictive",
     "check_horizon",
@@ -61,7 +63,16 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 DEFAULT_HORIZON = 10
-"""Default number of planned periods (see ``docs/tracking.md`` for how it was chosen)."""
+"""The fewest periods ``horizon="auto"`` plans (see ``docs/tracking.md`` for how it was chosen)."""
+
+DEFAULT_LOOKAHEAD = 0.2
+"""With ``horizon="auto"``, the least time the plan spans [s]: 20 periods at ΔT = 10 ms (see
+``docs/tracking.md``: ten periods of 10 ms look too short a way ahead for an arm that needs
+0.3-0.5 s to reach full speed)."""
+
+MAX_AUTO_HORIZON = 40
+"""The most periods ``horizon="auto"`` plans (the lookahead at ΔT = 5 ms): the condensed problem's
+rows and build grow with the horizon; a faster loop that wants more passes ``horizon=N``."""
 
 HORIZON_LIMIT_WEIGHT = 1e2
 """Weight of the later stages' limit slacks [per rad²], relative to the Hessian's mean diagonal."""
@@ -194,7 +205,10 @@ class Predictive(CheckedSolver):
     Parameters
     ----------
     horizon
-        N, the number of planned periods, a whole number in ``[1, MAX_HORIZON]`` (1: the one-step QP).
+        N, the number of planned periods: a whole number in ``[1, MAX_HORIZON]`` (1: the one-step
+        QP), or ``"auto"`` (default) for a plan that spans at least ``lookahead`` seconds and at
+        least `DEFAULT_HORIZON` periods, at most `MAX_AUTO_HORIZON` (10 periods at ΔT >= 20 ms, 20
+        at 10 ms, 40 at 5 ms; see `horizon_at`).
     backend
         The QP backend: ``"daqp"``, ``"proxqp"``, ``"osqp"``, a qpsolvers name or a `QPBackend`.
     decay
@@ -218,9 +232,17 @@ class Predictive(CheckedSolver):
         Backend tolerance, > 0.
     strict
         Raise `SolverError` instead of falling back.
+    lookahead
+        With ``horizon="auto"``, the least time the plan spans [s], > 0 (default
+        `DEFAULT_LOOKAHEAD`); not allowed with a fixed horizon, which spans ``N ΔT``.
 
     Notes
     -----
+    With ``horizon="auto"`` the horizon follows the period's ``dt``: the first period after
+    construction or `reset` takes `horizon_at` exactly; later ones change it only when `horizon_at`
+    moves by more than one period, so that a measured ``dt`` jittering about a multiple of
+    ``lookahead`` does not rebuild the problem every period.
+
     Limits the planner knows (`VelocityLimit`, `AccelerationLimit`, `PositionLimit`,
     `FieldOfView`) shape every stage; any other limit (`JointDamper`, a limit of the user's) binds
     the first stage, the one applied, through the servo's box. The applied step is always inside
@@ -229,7 +251,7 @@ class Predictive(CheckedSolver):
 
     def __init__(
         self,
-        horizon: int = DEFAULT_HORIZON,
+        horizon: int | Literal["auto"] = "auto",
         backend: str | QPBackend = "daqp",
         *,
         decay: float = DEFAULT_DECAY,
@@ -238,8 +260,21 @@ class Predictive(CheckedSolver):
         regularization: float = 1e-9,
         tolerance: float = 1e-9,
         strict: bool = False,
+        lookahead: float | None = None,
     ) -> None:
-        self._horizon = check_horizon(horizon)
+        if isinstance(horizon, str) and horizon == "auto":
+            self._lookahead: float | None = DEFAULT_LOOKAHEAD
+            if lookahead is not None:
+                self._lookahead = positive_float(lookahead, "lookahead", what="a time", units="s")
+            self._floor = DEFAULT_HORIZON
+        else:
+            self._floor = check_horizon(horizon)
+            if lookahead is not None:
+                raise RangeError(
+                    f"lookahead: only with horizon='auto' (a fixed horizon of {self._floor} periods spans "
+                    f"{self._floor} ΔT), got lookahead={lookahead!r}"
+                )
+            self._lookahead = None
         d = as_finite_float(decay, "decay")
         if not 0.0 < d <= 1.0:
             raise RangeError(f"decay: expected a factor per period in (0, 1], got {d}")
@@ -255,8 +290,13 @@ class Predictive(CheckedSolver):
         self.name = f"mpc-{self.backend_name}"
         self.field_of_view = bool(field_of_view)
         self.strict = bool(strict)
-        self._moves = min(DEFAULT_MOVES, self._horizon) if moves == "auto" else check_moves(moves, self._horizon)
-        self._structure = _Structure(self._horizon, self._decay, self._moves)
+        if not (isinstance(moves, str) and moves == "auto"):
+            check_moves(moves, self._floor)  # every horizon "auto" takes is >= the floor
+        self._moves_setting = moves
+        self._structures: dict[int, tuple[_Structure, int]] = {}
+        self._horizon = self._moves = 0
+        self._use(self._floor)
+        self._chosen = False  # whether a period has chosen the horizon since construction or reset
         self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
         # The limits the planner knows, by the ids of the servo's limits (which it holds, so that no
         # other object can take an id); and the boxes of the last period's timing and limits.
@@ -270,7 +310,8 @@ class Predictive(CheckedSolver):
     # -- the planner's shape: fixed (it builds the condensed problem's structure) ----------------
     @property
     def horizon(self) -> int:
-        """N, the planned periods; fixed (it shapes the condensed problem)."""
+        """N, the planned periods: the fixed horizon, or with ``horizon="auto"`` the last period's
+        (`DEFAULT_HORIZON` before the first); not assignable (it shapes the condensed problem)."""
         return self._horizon
 
     @horizon.setter
@@ -294,6 +335,67 @@ class Predictive(CheckedSolver):
     @moves.setter
     def moves(self, value: int) -> None:
         raise fixed_attribute("moves", self, "planner", "they shape the condensed problem")
+
+    @property
+    def lookahead(self) -> float | None:
+        """With ``horizon="auto"``, the least time the plan spans [s]; None for a fixed horizon; fixed."""
+        return self._lookahead
+
+    @lookahead.setter
+    def lookahead(self, value: float | None) -> None:
+        raise fixed_attribute("lookahead", self, "planner", "it chooses the horizon")
+
+    def horizon_at(self, dt: float) -> int:
+        """The horizon a period of ``dt`` plans, before the hysteresis (see Notes of the class).
+
+        Parameters
+        ----------
+        dt
+            Control period [s], > 0.
+
+        Returns
+        -------
+        int
+            The fixed horizon; or with ``horizon="auto"``, the fewest periods spanning ``lookahead``,
+            at least `DEFAULT_HORIZON` and at most `MAX_AUTO_HORIZON`.
+
+        Raises
+        ------
+        RangeError
+            If ``dt`` is not a finite time > 0.
+        """
+        return self._periods(positive_float(dt, "dt", what="a control period", units="s"))
+
+    def _periods(self, dt: float) -> int:
+        """`horizon_at` for a checked ``dt``."""
+        if self._lookahead is None:
+            return self._floor
+        # Within a relative 1e-9 of a whole number counts as that number (0.3 / 0.01 = 29.999999999999996).
+        periods = math.ceil(self._lookahead / dt * (1.0 - 1e-9))
+        return min(MAX_AUTO_HORIZON, max(self._floor, periods))
+
+    def _use(self, N: int) -> None:
+        """Plan ``N`` periods from now on (its structure made once, then kept)."""
+        made = self._structures.get(N)
+        if made is None:
+            setting = self._moves_setting
+            moves = N  # None: one per stage
+            if isinstance(setting, str):  # "auto"
+                moves = min(DEFAULT_MOVES, N)
+            elif setting is not None:
+                moves = int(setting)
+            made = (_Structure(N, self._decay, moves), moves)
+            self._structures[N] = made
+        self._structure, self._moves = made
+        self._horizon = N
+
+    def _choose_horizon(self, dt: float) -> None:
+        """With ``horizon="auto"``, the horizon of a period of ``dt`` (with the hysteresis)."""
+        want = self._periods(dt)
+        if want != self._horizon and (not self._chosen or abs(want - self._horizon) > 1):
+            self._use(want)
+            self._last = None  # a plan of another horizon: its stages say nothing of this one's
+        self._chosen = True
 
     @property
     def tolerance(self) -> float:
@@ -520,10 +622,12 @@ class Predictive(CheckedSolver):
             ``min ½ xᵀHx + fᵀx`` over ``x = (u_0 … u_{B−1}, σ)``, divided through by ``scale``; the
             applied step is ``dq_0 = v_prev (dt − tau) + u_0``.
         """
+        ctx = context
+        if self._lookahead is not None:
+            self._choose_horizon(ctx.dt)
         st = self._structure
         N = self._horizon
         nb = st.blocks
-        ctx = context
         Z = ctx.Z
         m2, n = Z.shape
         nx = nb * n
@@ -652,6 +756,7 @@ class Predictive(CheckedSolver):
         joint = robot.limits
         key = (
             id(joint),
+            self._horizon,
             dt,
             span,
             id(velocity),
@@ -815,11 +920,13 @@ class Predictive(CheckedSolver):
         """Forget the plan (the warm start) and the backend workspaces."""
         self._last = None
         self._capacity = self._total = 0
+        self._chosen = False
         self.backend.reset()
         self.one_step.reset()
 
     def __repr__(self) -> str:
         return (
-            f"Predictive(horizon={self.horizon!r}, backend={self.backend_name!r}, decay={self.decay!r}, "
-            f"field_of_view={self.field_of_view!r})"
+            f"Predictive(horizon={'auto' if self._lookahead is not None else self._horizon!r}, "
+            f"backend={self.backend_name!r}, decay={self.decay!r}, field_of_view={self.field_of_view!r}"
+            + (f", lookahead={self._lookahead!r})" if self._lookahead is not None else ")")
         )
