@@ -1,5 +1,9 @@
 """A predictive step: the joint steps of the next N periods planned together, the first one applied.
 
+N is fixed (``horizon=N``) or, by default (``horizon="auto"``), follows the period: at least
+`DEFAULT_HORIZON` periods spanning at least `DEFAULT_LOOKAHEAD` seconds (10 periods at ΔT >= 20 ms,
+20 at 10 ms), at most `MAX_AUTO_HORIZON`.
+
 Over the horizon the image model is ``s_{j+1} = s_j + Z dq_j + ŝ`` (``Z`` held at its current value,
 ``ŝ`` the target's predicted image motion per period, constant: what a constant-velocity estimate
 predicts). The error after stage ``j`` is ``e_{j+1} = e_0 − (j+1) ŝ − Z D_j`` with ``D_j`` the joint
