@@ -178,8 +178,8 @@ def lookahead_markdown(rows: Sequence[LookaheadRow], baseline_lost: int, meta: d
         f"at least {DEFAULT_HORIZON} periods spanning at least the lookahead T.",
         "",
         "| horizon | N at 50 / 20 / 10 ms | RMS ratio (geo. mean) | worst run's RMS ratio | "
-        "max-error ratio (geo. mean) | lost steps | solve median [µs] |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "max-error ratio (geo. mean) | lost steps |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         if r.lookahead is None:
@@ -188,12 +188,13 @@ def lookahead_markdown(rows: Sequence[LookaheadRow], baseline_lost: int, meta: d
             label = f"auto, T = {r.lookahead:g} s" + (" **(default)**" if r.lookahead == DEFAULT_LOOKAHEAD else "")
         lines.append(
             f"| {label} | {' / '.join(map(str, r.horizons))} | {r.rms_ratio:.3f} | {r.worst_rms_ratio:.3f} | "
-            f"{r.max_ratio:.3f} | {r.lost} | {r.solve_median_us:.0f} |"
+            f"{r.max_ratio:.3f} | {r.lost} |"
         )
     lines += [
         "",
-        "Solve times were measured on a shared machine with other jobs running: for scale only; "
-        "`python -m benchmarks.step_timing` measures them properly.",
+        "What a longer horizon costs per step: `python -m benchmarks.step_timing --controllers mpc-daqp-acc` "
+        "(ΔT = 10 ms, where the default plans 20 periods); the solve times of these runs vary too much "
+        "between runs on a shared machine to tell lookaheads apart.",
         "",
     ]
     return "\n".join(lines)
