@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any, ClassVar, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -115,6 +115,48 @@ def positive_float(value: float, name: str, *, what: str, units: str = "") -> fl
         unit_text = f" {units}" if units else ""
         raise RangeError(f"{name}: expected {what} > 0{unit_text}, got {out}")
     return out
+
+
+def flag(value: object, name: str) -> bool:
+    """``value`` as a bool (True, False or a numpy bool), or `ShapeError` naming it (``"no"`` or 1
+    are not flags: a truthy string would silently switch a setting on)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ShapeError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+class Switch:
+    """An on/off setting of a class, assignable and checked: a data descriptor that keeps the value
+    in the instance's ``_NAME`` and takes only bools (`flag`), in ``__init__`` as later.
+
+    Parameters
+    ----------
+    doc
+        What the setting does (the attribute's docstring).
+    """
+
+    def __init__(self, doc: str) -> None:
+        self.__doc__ = doc
+        self._name = self._attr = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self._name = name
+        self._attr = "_" + name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> Switch: ...
+
+    @overload
+    def __get__(self, obj: object, owner: type | None = None) -> bool: ...
+
+    def __get__(self, obj: object | None, owner: type | None = None) -> bool | Switch:
+        if obj is None:
+            return self
+        value: bool = obj.__dict__[self._attr]
+        return value
+
+    def __set__(self, obj: object, value: object) -> None:
+        obj.__dict__[self._attr] = flag(value, self._name)
 
 
 def fixed_attribute(name: str, owner: object, role: str, why: str = "") -> AttributeError:

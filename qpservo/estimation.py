@@ -27,7 +27,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FloatArray, as_finite_float, as_float_array, positive_float
+from ._validation import FixedSettings, FloatArray, as_finite_float, as_float_array, positive_float
 from .errors import NonFiniteError, RangeError, ShapeError
 
 __all__ = [
@@ -143,7 +143,23 @@ def _check_points(pixels: ArrayLike | None, name: str, n: int | None) -> FloatAr
     return arr
 
 
-class FiniteDifference:
+class _JumpGate:
+    """The jump threshold the two target-motion estimates share: a checked, assignable setting."""
+
+    _jump: float
+
+    @property
+    def jump(self) -> float:
+        """A change of motion (or an innovation) above this [px] restarts the estimate, > 0;
+        assigning one checks it and takes effect at the next update."""
+        return self._jump
+
+    @jump.setter
+    def jump(self, value: float) -> None:
+        self._jump = positive_float(value, "jump", what="a jump threshold", units="px")
+
+
+class FiniteDifference(_JumpGate):
     """The next period's target image motion is the last period's: ``ŵ_{k+1} = w_k``.
 
     Parameters
@@ -154,7 +170,7 @@ class FiniteDifference:
     """
 
     def __init__(self, *, jump: float = 50.0) -> None:
-        self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
+        self.jump = jump
         self.reset()
 
     def reset(self) -> None:
@@ -207,7 +223,7 @@ class FiniteDifference:
         return f"FiniteDifference(jump={self.jump!r})"
 
 
-class ConstantVelocityKalman:
+class ConstantVelocityKalman(_JumpGate):
     """A Kalman filter of the target's image motion, per point and axis, at constant velocity.
 
     Each channel's state is the pixel ``m`` and the target's image velocity ``u`` [px/period]: a period
@@ -230,7 +246,7 @@ class ConstantVelocityKalman:
     def __init__(self, *, process_noise: float = 1.0, measurement_noise: float = 0.5, jump: float = 50.0) -> None:
         self.process_noise = process_noise
         self.measurement_noise = measurement_noise
-        self.jump = positive_float(jump, "jump", what="a jump threshold", units="px")
+        self.jump = jump
         self.reset()
 
     @property
@@ -368,7 +384,7 @@ def _checked_motion(
     return last, uv, tw
 
 
-class DepthEstimator:
+class DepthEstimator(FixedSettings):
     """Each point's depth from its image motion and the camera's own motion (``depth="estimated"``).
 
     Per point, a Kalman filter on ``x = (θ, w_u, w_v)``: the inverse depth ``θ = 1/Z`` [1/m] and the
@@ -393,7 +409,23 @@ class DepthEstimator:
         Pixel noise [px], in (0, `MAX_NOISE`].
     min_depth, max_depth
         The estimates are kept within these [m]; ``initial`` must be too.
+
+    Notes
+    -----
+    The settings are checked together when the estimator is built (the depths against each other)
+    and fixed then: assigning one raises `AttributeError`, and ``initial`` is a read-only copy.
+    Build a new estimator instead.
     """
+
+    _settings = (
+        "initial",
+        "depth_noise",
+        "motion_noise",
+        "measurement_noise",
+        "jump_variance",
+        "min_depth",
+        "max_depth",
+    )
 
     def __init__(
         self,
@@ -406,13 +438,14 @@ class DepthEstimator:
         max_depth: float = 20.0,
     ) -> None:
         try:
-            init = np.asarray(initial, dtype=float)
+            init = np.array(initial, dtype=float)  # a copy: the caller's array stays theirs
         except (TypeError, ValueError) as exc:
             raise ShapeError(f"initial: expected a depth [m] or one per point, got {initial!r}") from exc
         if init.ndim > 1:
             raise ShapeError(f"initial: expected a depth [m] or one per point (N,), got shape {init.shape}")
         if not np.isfinite(init).all() or (init <= 0.0).any():
             raise RangeError(f"initial: expected depths > 0 m, got {init.tolist()}")
+        init.setflags(write=False)
         self.initial = init
         self.depth_noise = as_finite_float(depth_noise, "depth_noise", units="1/m")
         if self.depth_noise < 0.0:

@@ -377,3 +377,45 @@ def test_kalman_noises_too_small_to_square_are_refused() -> None:
     for k in range(20):
         kf.update(pixels + 3.0 * k, np.zeros((1, 2)))
     np.testing.assert_allclose(kf.predict(), [[3.0, 3.0]])
+
+
+@pytest.mark.parametrize("make", [FiniteDifference, ConstantVelocityKalman])
+def test_assigning_the_jump_threshold_checks_it_and_takes_effect(make) -> None:  # type: ignore[no-untyped-def]
+    """Review defect: ``jump`` was a plain attribute, so ``est.jump = -1.0`` was taken unchecked and
+    made every update a jump (the estimate restarted each period and never predicted)."""
+    rng = np.random.default_rng(1)
+    frames = np.cumsum(rng.normal(0.0, 3.0, (10, 2, 2)), axis=0) + np.arange(10)[:, None, None] * 4.0
+    zero = np.zeros((2, 2))
+    changed, built, default = make(), make(jump=0.5), make()
+    changed.jump = 0.5
+    restarts: dict[int, list[bool]] = {id(e): [] for e in (changed, built, default)}
+    for f in frames:
+        for est in (changed, built, default):
+            est.update(f, zero)
+            restarts[id(est)].append(est.predict() is None)
+    assert restarts[id(changed)] == restarts[id(built)]
+    assert sum(restarts[id(changed)]) > sum(restarts[id(default)]) == 1  # only the first period
+    for bad, error in ((-1.0, RangeError), (0.0, RangeError), (float("nan"), NonFiniteError), ("x", ShapeError)):
+        with pytest.raises(error, match="jump"):
+            changed.jump = bad  # type: ignore[assignment]
+    assert changed.jump == 0.5
+
+
+@pytest.mark.parametrize(
+    "name", ["initial", "depth_noise", "motion_noise", "measurement_noise", "jump_variance", "min_depth", "max_depth"]
+)
+def test_the_depth_estimators_settings_are_fixed_once_built(name: str) -> None:
+    """Review defect: every setting was a plain attribute, so ``est.max_depth = 0.01`` (below
+    ``min_depth``) or a negative noise was taken unchecked; they are checked together when built."""
+    est = DepthEstimator()
+    with pytest.raises(AttributeError, match=f"{name}: fixed when the DepthEstimator is built"):
+        setattr(est, name, getattr(est, name))
+
+
+def test_the_depth_estimators_start_depths_are_a_read_only_copy() -> None:
+    given_depths = np.array([0.4, 0.6, 0.8])
+    est = DepthEstimator(given_depths)
+    given_depths[0] = 5.0  # the caller's array stays theirs
+    assert est.initial.tolist() == [0.4, 0.6, 0.8]
+    with pytest.raises(ValueError, match="read-only"):
+        est.initial[0] = -1.0

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qpservo.bounds import Bounds
-from qpservo.errors import RangeError
+from qpservo.errors import RangeError, ShapeError
 from qpservo.solvers import (
     DampedLeastSquares,
     PseudoInverse,
@@ -380,3 +380,32 @@ def test_a_least_norm_step_beyond_float_range_falls_back_to_the_box_point_neares
     assert step.status is StepStatus.FALLBACK and step.fallback
     assert why in step.message
     np.testing.assert_array_equal(step.dq, np.zeros(n))
+
+
+@pytest.mark.parametrize(
+    ("make", "name"),
+    [
+        (PseudoInverse, "saturation"),
+        (PseudoInverse, "acceleration"),
+        (PseudoInverse, "truncation"),
+        (lambda: DampedLeastSquares(10.0), "damping"),
+        (lambda: DampedLeastSquares(10.0), "truncation"),
+        (lambda: DampedLeastSquares(10.0), "saturation"),
+    ],
+)
+def test_a_baselines_settings_are_fixed_once_built(make, name: str) -> None:  # type: ignore[no-untyped-def]
+    """Review defect: ``PseudoInverse().saturation = "bogus"`` was taken unchecked (the step then
+    scaled, whatever was asked), ``saturation = "clip"`` left the name ``pinv-scale`` in every
+    record, and ``DampedLeastSquares(10.0).damping = 0.0`` made it the undamped step; the settings
+    are checked when the solver is built."""
+    solver = make()
+    with pytest.raises(AttributeError, match=f"{name}: fixed when the {type(solver).__name__} is built"):
+        setattr(solver, name, getattr(solver, name))
+
+
+@pytest.mark.parametrize("value", ["yes", 1, None])
+def test_the_acceleration_switch_must_be_a_bool(value: object) -> None:
+    with pytest.raises(ShapeError, match="acceleration: expected True or False"):
+        PseudoInverse(acceleration=value)  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="acceleration: expected True or False"):
+        DampedLeastSquares(10.0, acceleration=value)  # type: ignore[arg-type]

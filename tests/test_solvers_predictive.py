@@ -374,3 +374,29 @@ def test_whatever_the_periods_the_auto_horizon_stays_near_its_own_and_the_step_i
         assert np.isfinite(step.dq).all()
         assert np.all((bounds.lb <= step.dq) & (step.dq <= bounds.ub))
         assert abs(mpc.horizon - mpc.horizon_at(dt)) <= 1 and 10 <= mpc.horizon <= 40
+
+
+def test_assigning_the_planners_backend_and_switches_checks_them() -> None:
+    """Review defect: ``backend``, ``field_of_view`` and ``strict`` were plain attributes: a
+    non-backend was taken (the next period fell back, logged), ``strict`` did not reach the
+    one-step QP, and ``field_of_view="no"`` switched the rows on."""
+    mpc = Predictive(4)
+    ctx, bounds, rows, dU = period(0)
+    mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert mpc._last is not None
+    mpc.backend = "proxqp"  # type: ignore[assignment]
+    assert mpc.name == "mpc-proxqp" and mpc._last is None  # the old backend's plan is dropped
+    assert mpc.one_step.name == "qp-daqp"  # the plain-solver QP keeps its own
+    step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert step.status is StepStatus.OPTIMAL
+    with pytest.raises(QpservoError, match="backend: expected a backend name"):
+        mpc.backend = object()  # type: ignore[assignment]
+    assert mpc.name == "mpc-proxqp"
+    mpc.strict = True
+    assert mpc.one_step.strict is True
+    for name in ("strict", "field_of_view"):
+        with pytest.raises(ShapeError, match=f"{name}: expected True or False"):
+            setattr(mpc, name, "no")
+        with pytest.raises(ShapeError, match=f"{name}: expected True or False"):
+            Predictive(**{name: 1})
+    assert mpc.strict is True and mpc.field_of_view is False

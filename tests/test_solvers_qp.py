@@ -20,7 +20,7 @@ from scipy.optimize import lsq_linear
 
 from qpservo.bounds import Bounds, joint_step_bounds
 from qpservo.camera import Camera
-from qpservo.errors import QpservoError, SolverError
+from qpservo.errors import QpservoError, ShapeError, SolverError, UnknownBackendError
 from qpservo.models import pa10, pa10_camera
 from qpservo.robot import Robot
 from qpservo.solvers import (
@@ -809,3 +809,36 @@ def test_the_qps_weights_and_tolerance_cannot_be_reassigned(name: str) -> None:
     qp = QP("daqp")
     with pytest.raises(AttributeError, match=f"{name}: fixed"):
         setattr(qp, name, getattr(qp, name))
+
+
+def test_assigning_a_backend_checks_it_and_renames_the_solver(tight_problem: StepProblem) -> None:
+    """Review defect: ``qp.backend`` was a plain attribute: anything was taken (the next solve then
+    raised inside, into a logged fallback), and the solver kept the old backend's name."""
+    p = tight_problem
+    qp = QP("daqp", warm_active_set=False)
+    qp.backend = FakeBackend(p.reference)  # type: ignore[assignment]
+    assert (qp.backend_name, qp.name) == ("fake", "qp-fake")
+    step = qp.solve(p.Z, p.dU, p.bounds)
+    assert qp.backend.calls == 1 and step.status is StepStatus.OPTIMAL  # type: ignore[attr-defined]
+    qp.backend = "osqp"  # type: ignore[assignment]
+    assert qp.name == "qp-osqp" and type(qp.backend).__name__ == "OsqpBackend"
+    for bad in (object(), None, 3):
+        with pytest.raises(UnknownBackendError, match="backend: expected a backend name"):
+            qp.backend = bad  # type: ignore[assignment]
+    with pytest.raises(UnknownBackendError, match="unknown QP backend"):
+        qp.backend = "nonesuch"  # type: ignore[assignment]
+    assert qp.name == "qp-osqp"  # a refused backend leaves the solver as it was
+
+
+@pytest.mark.parametrize("name", ["warm_active_set", "polish", "strict"])
+def test_a_qps_switches_are_bools_when_built_and_when_assigned(name: str) -> None:
+    """``QP(polish="no")`` was truthy, so the polish stayed on; now a switch is a bool."""
+    for bad in ("no", 1, None):
+        with pytest.raises(ShapeError, match=f"{name}: expected True or False"):
+            QP("daqp", **{name: bad})
+    qp = QP("daqp")
+    setattr(qp, name, False)
+    assert getattr(qp, name) is False
+    with pytest.raises(ShapeError, match=f"{name}: expected True or False"):
+        setattr(qp, name, "False")
+    assert getattr(qp, name) is False

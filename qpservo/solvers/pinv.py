@@ -28,7 +28,7 @@ from typing import Literal
 
 import numpy as np
 
-from .._validation import FloatArray, positive_float
+from .._validation import FixedSettings, FloatArray, flag, positive_float
 from ..bounds import Bounds, intersect
 from ..errors import RangeError
 from .base import CheckedSolver, Step, StepStatus, count_active, finish_step, safe_step
@@ -200,13 +200,16 @@ def saturate(
     return np.minimum(np.maximum(out, lb), ub), True
 
 
-class _SaturatedLeastSquares(CheckedSolver):
-    """A (damped) least-norm step, saturated to the box the baseline knows: the baselines' common body."""
+class _SaturatedLeastSquares(FixedSettings, CheckedSolver):
+    """A (damped) least-norm step, saturated to the box the baseline knows: the baselines' common body.
 
+    Its settings are fixed once built (the name is made from them): build a new solver instead."""
+
+    _settings = ("saturation", "damping", "acceleration", "truncation")
     damping: float
     saturation: Saturation
     acceleration: bool
-    truncation: float | None = None
+    truncation: float | None
 
     def solve_trusted(
         self,
@@ -297,7 +300,7 @@ class PseudoInverse(_SaturatedLeastSquares):
     ) -> None:
         self.saturation = _check_saturation(saturation)
         self.damping = 0.0
-        self.acceleration = bool(acceleration)
+        self.acceleration = flag(acceleration, "acceleration")
         self.truncation = None if truncation is None else positive_float(truncation, "truncation", what="a precision")
         self.name = f"pinv-{saturation}" + ("-acc" if self.acceleration else "") + ("-rw" if truncation else "")
 
@@ -325,7 +328,8 @@ class DampedLeastSquares(_SaturatedLeastSquares):
         lam = positive_float(damping, "damping", what="a damping", units="px/rad")
         self.saturation = _check_saturation(saturation)
         self.damping = lam
-        self.acceleration = bool(acceleration)
+        self.acceleration = flag(acceleration, "acceleration")
+        self.truncation = None
         self.name = "dls" + ("-acc" if self.acceleration else "")
 
     def __repr__(self) -> str:

@@ -42,10 +42,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_float, fixed_attribute, positive_float
+from .._validation import FloatArray, Switch, as_finite_float, fixed_attribute, flag, positive_float
 from ..bounds import Bounds
 from ..errors import QpservoError, RangeError, SolverError
-from .backends import QPBackend, make_backend
+from .backends import QPBackend, backend_of
 from .backends.base import as_answer
 from .base import CheckedSolver, Step, StepStatus, finish_step
 from .pinv import fallback_step
@@ -286,14 +286,12 @@ class Predictive(CheckedSolver):
         self.regularization = regularization
         self._tolerance = positive_float(tolerance, "tolerance", what="a tolerance")
         self.one_step = QP(backend, tolerance=self._tolerance, strict=strict)
-        if isinstance(backend, str):
-            self.backend: QPBackend = make_backend(backend, tolerance=self._tolerance)
-        else:
-            self.backend = backend
-        self.backend_name = self.one_step.backend_name
-        self.name = f"mpc-{self.backend_name}"
-        self.field_of_view = bool(field_of_view)
-        self.strict = bool(strict)
+        self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
+        self._capacity = 0  # rows of the last problem (padded), and its variables
+        self._total = 0
+        self.backend = backend  # a name or an instance: the setter makes the backend
+        self.field_of_view = field_of_view
+        self._strict = flag(strict, "strict")
         if not (isinstance(moves, str) and moves == "auto"):
             check_moves(moves, self._floor)  # every horizon "auto" takes is >= the floor
         self._moves_setting = moves
@@ -301,15 +299,38 @@ class Predictive(CheckedSolver):
         self._horizon = self._moves = 0
         self._use(self._floor)
         self._chosen = False  # whether a period has chosen the horizon since construction or reset
-        self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
         # The limits the planner knows, by the ids of the servo's limits (which it holds, so that no
         # other object can take an id); and the boxes of the last period's timing and limits.
         self._known: tuple[tuple[int, ...], tuple[Any, Any, Any, Any], tuple[Any, ...]] | None = None
         self._timing: tuple[tuple[Any, ...], tuple[FloatArray, FloatArray, FloatArray, FloatArray], Any] | None = None
-        self._capacity = 0  # rows of the last problem (padded), and its variables
-        self._total = 0
         self._grow: FloatArray = np.zeros(0)  # (N, n) j A for the cached timing (see _period_limits)
         self._braking_slope: FloatArray | None = None  # 2 a_max of the cached robot, None if not finite
+
+    # -- the backend and the switches: assignable, checked ----------------------------------------
+    @property
+    def backend(self) -> QPBackend:
+        """The horizon's QP backend. Assigning a name or a `QPBackend` checks it, renames the planner
+        (``mpc-NAME``) and drops the plan; `one_step`, the plain-solver QP, keeps its own."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, value: str | QPBackend) -> None:
+        self._backend, self.backend_name = backend_of(value, tolerance=self._tolerance)
+        self.name = f"mpc-{self.backend_name}"
+        self._last = None
+        self._capacity = self._total = 0
+
+    field_of_view = Switch("Keep the later stages' predicted pixels in the image (a bool).")
+
+    @property
+    def strict(self) -> bool:
+        """Raise `SolverError` instead of falling back (the planner and `one_step`); assignable (a bool)."""
+        return self._strict
+
+    @strict.setter
+    def strict(self, value: bool) -> None:
+        self._strict = flag(value, "strict")
+        self.one_step.strict = self._strict
 
     # -- the planner's shape: fixed (it builds the condensed problem's structure) ----------------
     @property

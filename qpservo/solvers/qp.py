@@ -46,11 +46,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .._validation import FloatArray, as_finite_float, fixed_attribute, positive_float
+from .._validation import FloatArray, Switch, as_finite_float, fixed_attribute, positive_float
 from ..bounds import Bounds
-from ..errors import RangeError, SolverError, UnknownBackendError
+from ..errors import RangeError, SolverError
 from .active_set import ROW_TOL, Solution, WorkingSet, polish, try_working_set, working_set_of
-from .backends import QPBackend, make_backend
+from .backends import QPBackend, backend_of
 from .backends.base import as_answer
 from .base import CheckedSolver, Step, StepStatus, check_problem, finish_step, task_objective
 from .pinv import fallback_step
@@ -200,25 +200,32 @@ class QP(CheckedSolver):
             self._row_regularization = sreg
         self._default_solver_regularization = solver_regularization is None
         tol = positive_float(tolerance, "tolerance", what="a tolerance")
-        if isinstance(backend, str):
-            self.backend: QPBackend = make_backend(backend, tolerance=tol)
-            self.backend_name = backend.strip().lower()
-        elif callable(getattr(backend, "solve", None)) and callable(getattr(backend, "reset", None)):
-            self.backend = backend
-            self.backend_name = str(getattr(backend, "name", type(backend).__name__))
-        else:
-            raise UnknownBackendError(
-                f"backend: expected a backend name (str) or a QPBackend with solve() and reset(), got {backend!r}"
-            )
-        self.name = f"qp-{self.backend_name}"
-        self._regularization = reg
-        self._solver_regularization = sreg
         self._tolerance = tol
-        self.warm_active_set = bool(warm_active_set)
-        self.polish = bool(polish)
-        self.strict = bool(strict)
         self._last: FloatArray | None = None
         self._ws: WorkingSet | None = None
+        self.backend = backend  # a name or an instance: the setter makes the backend
+        self._regularization = reg
+        self._solver_regularization = sreg
+        self.warm_active_set = warm_active_set
+        self.polish = polish
+        self.strict = strict
+
+    # -- the backend and the switches: assignable, checked ----------------------------------------
+    @property
+    def backend(self) -> QPBackend:
+        """The QP backend. Assigning a name or a `QPBackend` checks it, renames the solver
+        (``qp-NAME``) and drops the warm start; the next solve sets up the new backend's workspace."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, value: str | QPBackend) -> None:
+        self._backend, self.backend_name = backend_of(value, tolerance=self._tolerance)
+        self.name = f"qp-{self.backend_name}"
+        self._last = None
+
+    warm_active_set = Switch("Try the last period's active set exactly before calling the backend (a bool).")
+    polish = Switch("Complete an unverified backend answer by exact active-set iterations (a bool).")
+    strict = Switch("Raise `SolverError` instead of falling back (a bool).")
 
     # -- the problem's weights and the backend's tolerance: fixed ---------------------------------
     @property

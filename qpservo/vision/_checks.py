@@ -11,7 +11,7 @@ import operator
 
 import numpy as np
 
-from .._validation import as_finite_float
+from .._validation import as_finite_float, flag
 from ..camera import Camera
 from ..errors import RangeError, ShapeError
 
@@ -89,13 +89,6 @@ def whole(value: object, name: str, *, least: int | None = None, most: int | Non
         hi = "" if most is None else f"<= {most}"
         raise RangeError(f"{name}: expected a whole number {' and '.join(t for t in (lo, hi) if t)}, got {out}")
     return int(out)
-
-
-def flag(value: object, name: str) -> bool:
-    """``value`` as a bool (True, False or a numpy bool), or `ShapeError` naming it."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise ShapeError(f"{name}: expected True or False, got {value!r}")
-    return bool(value)
 
 
 def camera_with_image(camera: object, name: str = "camera", *, image: bool = True) -> Camera:

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from ...errors import UnknownBackendError
 from .base import Backend, BackendResult, QPBackend
 
-__all__ = ["Backend", "BackendResult", "QPBackend", "available_backends", "make_backend"]
+__all__ = ["Backend", "BackendResult", "QPBackend", "available_backends", "backend_of", "make_backend"]
 
 
 def _daqp(tolerance: float) -> QPBackend:
@@ -105,4 +105,33 @@ def make_backend(name: str, *, tolerance: float) -> QPBackend:
         return QpsolversBackend(solver, tolerance=tolerance)
     raise UnknownBackendError(
         f"backend: unknown QP backend {name!r}; available here: {', '.join(available_backends())}"
+    )
+
+
+def backend_of(backend: object, *, tolerance: float) -> tuple[QPBackend, str]:
+    """A solver's backend from what a user gave: a name (`make_backend`) or a `QPBackend`.
+
+    Parameters
+    ----------
+    backend
+        A backend name, or an object with ``solve()`` and ``reset()``.
+    tolerance
+        The tolerance of a backend made from a name.
+
+    Returns
+    -------
+    backend, name
+        The backend, and its name (lower-case for a name; the instance's ``name`` or its type's).
+
+    Raises
+    ------
+    UnknownBackendError
+        If ``backend`` is neither.
+    """
+    if isinstance(backend, str):
+        return make_backend(backend, tolerance=tolerance), backend.strip().lower()
+    if callable(getattr(backend, "solve", None)) and callable(getattr(backend, "reset", None)):
+        return backend, str(getattr(backend, "name", type(backend).__name__))  # type: ignore[return-value]
+    raise UnknownBackendError(
+        f"backend: expected a backend name (str) or a QPBackend with solve() and reset(), got {backend!r}"
     )
