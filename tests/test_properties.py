@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from benchmarks.fuzz_faults import FaultyBackend
@@ -392,3 +392,71 @@ def test_assigning_the_kalman_noises_gives_a_typed_error_or_finite_predictions(
         kf.update(pixels + k * drift, np.zeros((2, 2)))
     predicted = kf.predict()
     assert predicted is not None and np.isfinite(predicted).all()
+
+
+any_object = st.one_of(any_number, st.booleans(), st.just("daqp"), st.just("nonesuch"), st.just(np.bool_(False)))
+
+
+@SETTINGS
+@given(jump=any_number, switch=any_object, backend=any_object, kf=st.booleans())
+def test_assigning_switches_backends_and_jumps_gives_a_typed_error_or_a_finite_step(
+    jump: object, switch: object, backend: object, kf: bool
+) -> None:
+    """Whatever is assigned to a QP's switches and backend and to an estimate's jump threshold, the
+    assignment raises a typed error naming it (the old value kept), or the next step is finite and
+    inside its box and the estimate's prediction finite."""
+    from qpservo.errors import RangeError
+    from qpservo.estimation import ConstantVelocityKalman, FiniteDifference
+
+    rng = np.random.default_rng(0)
+    Z = rng.normal(size=(4, 7)) * 1e3
+    dU = rng.uniform(-50.0, 50.0, 4)
+    bounds = Bounds(np.full(7, -0.01), np.full(7, 0.01))
+    qp = QP("daqp")
+    for name in ("warm_active_set", "polish", "strict"):
+        before = getattr(qp, name)
+        try:
+            setattr(qp, name, switch)
+        except ShapeError as exc:
+            assert name in str(exc) and getattr(qp, name) is before
+        else:
+            assert getattr(qp, name) is bool(switch)
+    old = qp.backend
+    try:
+        qp.backend = backend  # type: ignore[assignment]
+    except QpservoError as exc:
+        assert "backend" in str(exc) and qp.backend is old
+    step = qp.solve(Z, dU, bounds)
+    assert np.isfinite(step.dq).all() and bounds.contains(step.dq, tol=0.0)
+    est = ConstantVelocityKalman() if kf else FiniteDifference()
+    try:
+        est.jump = jump  # type: ignore[assignment]
+    except (RangeError, NonFiniteError, ShapeError) as exc:
+        assert "jump" in str(exc) and est.jump == 50.0
+    for k in range(5):
+        est.update(np.array([[500.0 + 3.0 * k, 400.0]]), np.zeros((1, 2)))
+    predicted = est.predict()
+    assert predicted is None or np.isfinite(predicted).all()
+
+
+@SETTINGS
+@given(dt=any_number, lookahead=any_number)
+@example(dt=5.755447082879462e-304, lookahead=103466.0)  # found by hypothesis: lookahead / dt is inf
+def test_the_auto_horizon_of_any_period_is_a_bounded_whole_number_or_a_typed_error(
+    dt: object, lookahead: object
+) -> None:
+    from qpservo.errors import RangeError
+    from qpservo.solvers import Predictive
+    from qpservo.solvers.predictive import DEFAULT_HORIZON, MAX_AUTO_HORIZON
+
+    try:
+        mpc = Predictive(lookahead=lookahead)  # type: ignore[arg-type]
+    except (RangeError, NonFiniteError, ShapeError) as exc:
+        assert "lookahead" in str(exc)
+        mpc = Predictive()
+    try:
+        N = mpc.horizon_at(dt)  # type: ignore[arg-type]
+    except (RangeError, NonFiniteError, ShapeError) as exc:
+        assert "dt" in str(exc)
+    else:
+        assert isinstance(N, int) and DEFAULT_HORIZON <= N <= MAX_AUTO_HORIZON

@@ -396,8 +396,10 @@ class Predictive(CheckedSolver):
         if self._lookahead is None:
             return self._floor
         # Within a relative 1e-9 of a whole number counts as that number (0.3 / 0.01 = 29.999999999999996).
-        periods = math.ceil(self._lookahead / dt * (1.0 - 1e-9))
-        return min(MAX_AUTO_HORIZON, max(self._floor, periods))
+        ratio = self._lookahead / dt * (1.0 - 1e-9)
+        if not ratio < MAX_AUTO_HORIZON:  # also a ratio beyond float range (a subnormal dt)
+            return MAX_AUTO_HORIZON
+        return max(self._floor, math.ceil(ratio))
 
     def _use(self, N: int) -> None:
         """Plan ``N`` periods from now on (its structure made once, then kept)."""
