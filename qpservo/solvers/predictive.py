@@ -272,7 +272,12 @@ class Predictive(CheckedSolver):
                 self._lookahead = positive_float(lookahead, "lookahead", what="a time", units="s")
             self._floor = DEFAULT_HORIZON
         else:
-            self._floor = check_horizon(horizon)
+            try:
+                self._floor = check_horizon(horizon)
+            except RangeError as exc:
+                raise RangeError(
+                    f'{exc} (or "auto": at least {DEFAULT_HORIZON} periods spanning the lookahead)'
+                ) from None
             if lookahead is not None:
                 raise RangeError(
                     f"lookahead: only with horizon='auto' (a fixed horizon of {self._floor} periods spans "
