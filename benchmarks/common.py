@@ -220,8 +220,9 @@ def controllers() -> dict[str, Controller]:
             lambda: Predictive(backend="daqp"),
             acceleration_limits(),
             family="acceleration",
-            help="predictive (MPC) step on daqp over the default horizon, the target's motion estimated "
-            "(constant-velocity Kalman filter); every stage under the acceleration limits",
+            help="predictive (MPC) step on daqp over the default horizon (at least 10 periods spanning at "
+            "least 0.2 s), the target's motion estimated (constant-velocity Kalman filter); every stage "
+            "under the acceleration limits",
             feedforward=ConstantVelocityKalman,
         )
     )
