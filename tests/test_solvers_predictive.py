@@ -362,6 +362,10 @@ def test_a_lookahead_needs_the_auto_horizon_and_a_period_must_be_positive() -> N
     for dt in (0.0, -0.01, math.nan, math.inf):
         with pytest.raises(QpservoError, match="dt"):
             Predictive().horizon_at(dt)
+    ctx, bounds, rows, _ = period(0)
+    for dt in (0.0, math.nan):  # a context built by hand: the planner names the period, not a ZeroDivisionError
+        with pytest.raises(QpservoError, match="dt"):
+            Predictive().build_period(dataclasses.replace(ctx, dt=dt), bounds, rows, limits=ACC)
 
 
 @settings(max_examples=25, deadline=None)

@@ -391,8 +391,8 @@ class Predictive(CheckedSolver):
 
         Raises
         ------
-        RangeError
-            If ``dt`` is not a finite time > 0.
+        RangeError, NonFiniteError, ShapeError
+            If ``dt`` is not > 0, not finite, or not a number.
         """
         return self._periods(positive_float(dt, "dt", what="a control period", units="s"))
 
@@ -423,7 +423,7 @@ class Predictive(CheckedSolver):
 
     def _choose_horizon(self, dt: float) -> None:
         """With ``horizon="auto"``, the horizon of a period of ``dt`` (with the hysteresis)."""
-        want = self._periods(dt)
+        want = self._periods(dt) if dt > 0.0 else self.horizon_at(dt)  # a context of the user's: named error
         if want != self._horizon and (not self._chosen or abs(want - self._horizon) > 1):
             self._use(want)
             self._last = None  # a plan of another horizon: its stages say nothing of this one's
