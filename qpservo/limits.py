@@ -36,7 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FixedSettings, FloatArray, as_finite_float, as_float_array, positive_float
+from ._validation import FixedSettings, FloatArray, as_finite_float, as_float_array, flag, positive_float
 from .bounds import Bounds, intersect, motion_time
 from .errors import BoundsError, NonFiniteError, RangeError, ShapeError
 from .solvers.problem import DEFAULT_SOFT_WEIGHT, LinearInequality
@@ -512,7 +512,7 @@ class PositionLimit(Limit):
     _settings = ("braking", "deceleration")
 
     def __init__(self, *, braking: bool = False, deceleration: float = 1.0) -> None:
-        self.braking = bool(braking)
+        self.braking = flag(braking, "braking")
         self.deceleration = _deceleration(deceleration)
         # (dt, span, robot.limits, [(reach, v_max)] per joint, deceleration): a bound on the stopping
         # distance of a joint whose previous velocity is within its velocity limit (see `compute`),
@@ -870,8 +870,8 @@ class FieldOfView(Limit):
         if m < 0.0:
             raise RangeError(f"margin: expected a distance from the image border >= 0 px, got {m}")
         self.margin = m
-        self.soft = bool(soft)
-        self.braking = bool(braking)
+        self.soft = flag(soft, "soft")
+        self.braking = flag(braking, "braking")
         self.deceleration = _deceleration(deceleration)
         self.weight = positive_float(weight, "weight", what="a slack weight")
         # The image box as the rows' constant part, ``[hi; −lo]`` (4N,), and 1/a_max (n,), cached.

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FixedSettings, FloatArray, positive_float
+from ._validation import FixedSettings, FloatArray, flag, positive_float
 from .errors import NonFiniteError, RangeError, ShapeError
 from .limits import StepContext
 from .solvers.problem import QuadraticTerm, mean_diagonal
@@ -145,9 +145,7 @@ class Posture(Term):
         if g > 1.0:
             raise RangeError(f"gain: expected a fraction of the way to q_ref per period in (0, 1], got {g}")
         self.gain = g
-        if not isinstance(null_space, (bool, np.bool_)):
-            raise RangeError(f"null_space: expected True or False, got {null_space!r}")
-        self.null_space = bool(null_space)
+        self.null_space = flag(null_space, "null_space")
         self._given = q_ref
         self.q_ref: FloatArray | None = None
         self._read: tuple[Any, Any, Any] | None = None  # the robot, home and limits q_ref was read for

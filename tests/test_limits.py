@@ -768,3 +768,18 @@ def test_a_built_in_limits_settings_are_fixed_once_built(make, setting: str, val
     with pytest.raises(AttributeError, match=f"{setting}: fixed when the {type(limit).__name__} is built"):
         setattr(limit, setting, value)
     assert getattr(limit, setting) == before
+
+
+@pytest.mark.parametrize(
+    ("make", "name"),
+    [
+        (lambda v: PositionLimit(braking=v), "braking"),
+        (lambda v: FieldOfView(soft=v), "soft"),
+        (lambda v: FieldOfView(braking=v), "braking"),
+    ],
+)
+@pytest.mark.parametrize("value", ["no", 0, None])
+def test_a_limits_switches_are_bools(make, name: str, value: object) -> None:  # type: ignore[no-untyped-def]
+    """``PositionLimit(braking="no")`` was truthy: braking on, where the caller asked for it off."""
+    with pytest.raises(ShapeError, match=f"{name}: expected True or False"):
+        make(value)

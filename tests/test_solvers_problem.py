@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from qpservo.errors import RangeError, ShapeError
-from qpservo.solvers.problem import LinearInequality, row_excess, slack_upper_bounds
+from qpservo.solvers.problem import LinearInequality, check_constraints, row_excess, slack_upper_bounds
 
 FLOATS = st.floats(-1e6, 1e6)
 
@@ -74,3 +74,12 @@ def test_slack_upper_bounds_are_count_infinities(count: int) -> None:
 def test_slack_upper_bounds_refuse_a_count_that_is_not_a_whole_number(bad: object) -> None:
     with pytest.raises(RangeError, match="count"):
         slack_upper_bounds(bad)  # type: ignore[arg-type]
+
+
+def test_a_rows_soft_flag_is_a_bool() -> None:
+    """A row set with ``soft="no"`` was truthy, so its rows were made soft (a slack could break
+    them); now the flag must be a bool, named with the set's index."""
+    rows = LinearInequality(np.ones((1, 7)), np.ones(1))
+    assert check_constraints([rows], 7)[0].soft is False
+    with pytest.raises(ShapeError, match=r"constraints\[1\].soft: expected True or False"):
+        check_constraints([rows, rows._replace(soft="no")], 7)  # type: ignore[arg-type]

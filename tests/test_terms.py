@@ -84,8 +84,6 @@ def test_the_posture_sees_nothing_the_task_sees(points: int) -> None:
 def test_posture_arguments() -> None:
     with pytest.raises(RangeError, match="weight"):
         Posture(0.0)
-    with pytest.raises(RangeError, match="null_space"):
-        Posture(1e-3, null_space="yes")  # type: ignore[arg-type]
     with pytest.raises(RangeError, match="gain"):
         Posture(1e-3, gain=1.5)
     with pytest.raises(JointLimitError, match="q_ref"):
@@ -298,3 +296,10 @@ def test_the_postures_settings_are_fixed_once_built(setting: str, value: object)
     posture = Posture(1e-3)
     with pytest.raises(AttributeError, match=f"{setting}: fixed when the Posture is built"):
         setattr(posture, setting, value)
+
+
+@pytest.mark.parametrize("value", ["yes", 0, None])
+def test_posture_null_space_is_a_bool(value: object) -> None:
+    """A wrong type, as every switch's: ShapeError (it was RangeError here alone)."""
+    with pytest.raises(ShapeError, match="null_space: expected True or False"):
+        Posture(null_space=value)  # type: ignore[arg-type]

@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validation import FloatArray, as_finite_float, as_float_array, positive_float
+from .._validation import FloatArray, as_finite_float, as_float_array, flag, positive_float
 from ..bounds import Bounds
 from ..errors import RangeError, ShapeError
 
@@ -216,7 +216,7 @@ def check_constraints(constraints: Sequence[LinearInequality], n: int) -> tuple[
             raise ShapeError(f"{name}: expected a LinearInequality(G, h), got {type(c).__name__}")
         G = as_float_array(c.G, f"{name}.G", (None, n))
         h = as_float_array(c.h, f"{name}.h", (G.shape[0],))
-        soft = bool(getattr(c, "soft", False))
+        soft = flag(getattr(c, "soft", False), f"{name}.soft")
         weight = getattr(c, "weight", DEFAULT_SOFT_WEIGHT)
         if soft:
             weight = positive_float(weight, f"{name}.weight", what="a slack weight")
