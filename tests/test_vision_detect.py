@@ -412,3 +412,12 @@ def test_refit_checks_what_it_finds(front_image: np.ndarray) -> None:
         refit_marker1(front_image, full.centres + 150.0, full.axes)  # nowhere near
     with pytest.raises(ShapeError):
         refit_marker1(front_image, full.centres[:3], full.axes)
+
+
+@pytest.mark.parametrize("name", ["margin", "refit", "downsample", "min_radius", "min_contrast"])
+def test_a_trackers_options_are_fixed_once_built(name: str) -> None:
+    """Review defect: they were plain attributes, so ``margin = -1.0`` or ``downsample = 0`` reached
+    the next frame's search unchecked; they are checked when the tracker is built."""
+    tracker = MarkerTracker()
+    with pytest.raises(AttributeError, match=f"{name}: fixed when the MarkerTracker is built"):
+        setattr(tracker, name, getattr(tracker, name))

@@ -192,3 +192,28 @@ def test_prediction_resumes_after_a_new_detection() -> None:
     source.measure(HOME_CAMERA, HOME_MARKER, CIRCLES)
     assert source.measure(HOME_CAMERA, gone, CIRCLES).predicted
     assert VisionMeasurement(camera, policy="predict", max_predicted=0).max_predicted == 0
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "camera",
+        "policy",
+        "max_predicted",
+        "tracking",
+        "estimate_depth",
+        "background",
+        "blur_sigma",
+        "noise_std",
+        "seed",
+        "marker",
+        "aruco_id",
+    ],
+)
+def test_a_vision_measurements_settings_are_fixed_once_built(name: str) -> None:
+    """Review defect: they were plain attributes, taken unchecked. ``marker = "aruco"`` after
+    construction kept rendering Marker1 (the texture is made when built) while detection looked for
+    an ArUco marker, so every frame missed; ``policy = "guess"`` went unchecked."""
+    vm = VisionMeasurement(pa10_camera())
+    with pytest.raises(AttributeError, match=f"{name}: fixed when the VisionMeasurement is built"):
+        setattr(vm, name, getattr(vm, name))

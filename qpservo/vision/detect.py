@@ -84,7 +84,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validation import FloatArray, as_float_array
+from .._validation import FixedSettings, FloatArray, as_float_array
 from ..errors import MarkerNotFound, RangeError, ShapeError
 from ._checks import flag, real, whole
 from .marker import marker1_geometry
@@ -930,7 +930,7 @@ def refit_marker1(
     return _detection(ordered, t0, (x0, y0, x1 - x0, y1 - y0))
 
 
-class MarkerTracker:
+class MarkerTracker(FixedSettings):
     """Detect Marker1 frame after frame, looking where it was first.
 
     Each frame tries, in turn: (1) `refit_marker1` around the centres
@@ -963,7 +963,14 @@ class MarkerTracker:
     ShapeError, RangeError, NonFiniteError
         If an option has the wrong type, is out of range (``margin`` <= 0, and as in
         `detect_marker1`), or is NaN or inf.
+
+    Notes
+    -----
+    The options are checked and fixed when the tracker is built: assigning one raises
+    `AttributeError`; build a new tracker.
     """
+
+    _settings = ("margin", "refit", "downsample", "min_radius", "min_contrast")
 
     def __init__(
         self,

@@ -29,7 +29,7 @@ from typing import Literal
 
 import numpy as np
 
-from .._validation import FloatArray
+from .._validation import FixedSettings, FloatArray
 from ..camera import Camera
 from ..errors import MarkerNotFound, RangeError, ShapeError
 from ..measurement import Measurement, marker_points_in_camera
@@ -44,7 +44,7 @@ __all__ = ["VisionMeasurement"]
 Policy = Literal["hold", "predict"]
 
 
-class VisionMeasurement:
+class VisionMeasurement(FixedSettings):
     """Render + detect Marker1 as the simulation's measurement source.
 
     Parameters
@@ -91,7 +91,26 @@ class VisionMeasurement:
         If a value is out of range or not one of the choices.
     NonFiniteError
         If ``blur_sigma`` or ``noise_std`` is NaN or inf.
+
+    Notes
+    -----
+    The settings (the arguments above) are checked and fixed when it is built: assigning one raises
+    `AttributeError` (the marker's texture and the tracker are made from them then). Build a new one.
     """
+
+    _settings = (
+        "camera",
+        "policy",
+        "max_predicted",
+        "tracking",
+        "estimate_depth",
+        "background",
+        "blur_sigma",
+        "noise_std",
+        "seed",
+        "marker",
+        "aruco_id",
+    )
 
     def __init__(
         self,
