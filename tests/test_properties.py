@@ -308,6 +308,50 @@ def test_simulate_with_faults_runs_to_the_end_inside_the_limits(
     assert s["velocity_violations"] == 0 and s["position_violations"] == 0
 
 
+@LOOP_SETTINGS
+@given(
+    noise=st.sampled_from([0.0, 0.5, 5.0]),
+    drop=st.sampled_from([0.0, 0.1, 0.3]),
+    outliers=st.sampled_from([0.0, 0.05]),
+    nan=st.sampled_from([0.0, 0.05]),
+    fault=st.sampled_from(["raises", "nan", "wrong-shape", "out-of-box", "stopped-short", "returns-none"]),
+    dt=st.sampled_from([0.05, 0.02, 0.01, 0.005]),
+    seed=st.integers(0, 1000),
+)
+def test_the_predictive_loop_with_faults_runs_to_the_end_inside_every_limit(
+    noise: float, drop: float, outliers: float, nan: float, fault: str, dt: float, seed: int
+) -> None:
+    """The planner (auto horizon: 10 to 40 periods over these ΔT) with a target-motion estimate,
+    under measurement faults and a backend that fails a fifth of the time: every step finite,
+    no velocity, position or acceleration violation."""
+    from qpservo import ConstantVelocityKalman
+    from qpservo.limits import AccelerationLimit
+    from qpservo.solvers import Predictive
+
+    source = FaultyMeasurement(
+        CAMERA, noise=noise, drop=drop, outliers=outliers, nan_points=nan, inf_points=nan, seed=seed
+    )
+    limits = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit())
+    solver = Predictive(backend=FaultyBackend("daqp", fault, seed=seed, rate=0.2))
+    trace = simulate(
+        ROBOT,
+        CAMERA,
+        "fast",
+        3,
+        solver=solver,
+        dt=dt,
+        tau=0.002,
+        measurement=source,
+        limits=limits,
+        feedforward=ConstantVelocityKalman(),
+        max_steps=25,
+    )
+    s = trace.summary()
+    assert trace.steps == 25
+    assert np.isfinite(trace.dq).all()
+    assert s["velocity_violations"] == 0 and s["position_violations"] == 0 and s["acceleration_violations"] == 0
+
+
 # -- what may be assigned after construction --------------------------------------------------------
 any_number = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
