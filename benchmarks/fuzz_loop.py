@@ -47,7 +47,16 @@ __all__ = [
 ]
 
 #: The controllers of the loop-fault grid (names of `benchmarks.common`: solver and limits).
-GRID_CONTROLLERS = ("pinv-scale", "qp-daqp", "qp-proxqp", "qp-osqp", "pinv-scale-acc", "qp-daqp-acc", "qp-daqp-acc-fov")
+GRID_CONTROLLERS = (
+    "pinv-scale",
+    "qp-daqp",
+    "qp-proxqp",
+    "qp-osqp",
+    "pinv-scale-acc",
+    "qp-daqp-acc",
+    "qp-daqp-acc-fov",
+    "mpc-daqp-acc",
+)
 
 #: The faults of the grid: name → keyword arguments of `FaultyMeasurement` (``"sequence"``: leaving).
 GRID_FAULTS: dict[str, dict[str, Any]] = {
@@ -329,9 +338,8 @@ def run_grid(
                         dt=0.010,
                         tau="measured" if use_jitter else 0.002,
                         measurement=source,
-                        limits=c.limits,
-                        terms=c.terms,
                         marker_start=MARKER_START if leaving else None,
+                        **c.servo_options(0.5),  # its limits, terms and estimators (fresh); depth 0.5 m
                         max_steps=max_steps,
                     )
                 except Exception as exc:  # a crash of the loop is what this grid looks for
