@@ -404,3 +404,59 @@ def test_assigning_the_planners_backend_and_switches_checks_them() -> None:
         with pytest.raises(ShapeError, match=f"{name}: expected True or False"):
             Predictive(**{name: 1})
     assert mpc.strict is True and mpc.field_of_view is False
+
+
+class FailsOnce:
+    """daqp, except that its first call says "infeasible" (as daqp itself has on feasible plans)."""
+
+    name = "fails-once"
+
+    def __init__(self) -> None:
+        from qpservo.solvers.backends import make_backend
+
+        self.inner = make_backend("daqp", tolerance=1e-9)
+        self.problems: list = []
+
+    def solve(self, problem, *, x0=None, time_limit=None):  # type: ignore[no-untyped-def]
+        self.problems.append(problem)
+        if len(self.problems) == 1:
+            return BackendResult(None, False, "infeasible", 4)
+        return self.inner.solve(problem, x0=x0, time_limit=time_limit)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+def test_a_plan_the_backend_fails_on_is_solved_again_with_a_larger_ridge() -> None:
+    """daqp called feasible plans infeasible (30 periods of the acceleration sweep, slow 3 points at
+    12-19 ms), and each ended in the clipped least-norm step; once more with the ridge 1e-6, each is
+    a plan. The step says so in its message."""
+    from qpservo.solvers.predictive import RETRY_REGULARIZATION
+
+    backend = FailsOnce()
+    mpc = Predictive(6, backend=backend)
+    ctx, bounds, rows, dU = period(2, near_limit=True)
+    step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+    assert step.status is StepStatus.OPTIMAL and not step.fallback
+    assert "re-solved with the ridge 1e-06" in step.message and "infeasible" in step.message
+    first, second = backend.problems
+    added = np.diag(second.H) - np.diag(first.H)
+    np.testing.assert_allclose(added, RETRY_REGULARIZATION - mpc.regularization, rtol=0, atol=1e-13)
+    assert np.all((bounds.lb <= step.dq) & (step.dq <= bounds.ub))
+    fresh = Predictive(6, regularization=RETRY_REGULARIZATION).solve_period(
+        ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None
+    )
+    np.testing.assert_allclose(step.dq, fresh.dq, atol=1e-9)  # the plan of the larger ridge
+    always = Predictive(6, backend=Hostile("fail")).solve_period(
+        ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None
+    )
+    assert always.status is StepStatus.FALLBACK and "with the ridge 1e-06 too" in always.message
+
+
+def test_the_sweeps_daqp_failures_on_the_slow_sequence_are_planned_again() -> None:
+    trace = simulate(
+        ROBOT, CAMERA, "slow", 3, solver=Predictive(), dt=0.012, limits=ACC, feedforward=ConstantVelocityKalman()
+    )
+    s = trace.summary()
+    assert s["fallbacks"] == 0  # 9 before the re-solve
+    assert s["rms_error_after_start_px"] < 5.0  # 11.05 px with those 9 fallbacks, 3.59 without

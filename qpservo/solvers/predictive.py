@@ -59,6 +59,7 @@ __all__ = [
     "DEFAULT_MOVES",
     "MAX_AUTO_HORIZON",
     "MAX_HORIZON",
+    "RETRY_REGULARIZATION",
     "Predictive",
     "check_horizon",
     "check_moves",
@@ -77,6 +78,9 @@ DEFAULT_LOOKAHEAD = 0.2
 MAX_AUTO_HORIZON = 40
 """The most periods ``horizon="auto"`` plans (the lookahead at ΔT = 5 ms): the condensed problem's
 rows and build grow with the horizon; a faster loop that wants more passes ``horizon=N``."""
+
+RETRY_REGULARIZATION = 1e-6
+"""The relative ridge of the one re-solve after the backend fails on a plan (see `Predictive`)."""
 
 HORIZON_LIMIT_WEIGHT = 1e2
 """Weight of the later stages' limit slacks [per rad²], relative to the Hessian's mean diagonal."""
@@ -558,6 +562,44 @@ class Predictive(CheckedSolver):
             self.backend.reset()
             why = f"{name} missed the deadline of {deadline * 1e3:.3g} ms ({status})"
             return self._fallback(Z, dU, bounds, problem, StepStatus.DEADLINE, why, t0, int(iterations))
+        message = ""
+        if (x is None or not ok) and self._regularization < RETRY_REGULARIZATION:
+            # A plan always exists (the later stages' rows are soft, the first stage's box is the
+            # servo's), but daqp, a dual method, has called such problems infeasible: the null
+            # direction of Z in each move leaves H with eigenvalues of the ridge's size. Once more
+            # with the ridge the one-step QP gives rows (`qp.ROW_REGULARIZATION`).
+            first = f"{name} failed ({status})" if x is not None or result.x is None else f"{name}: non-finite answer"
+            H = problem.H.copy()
+            H.flat[:: problem.nx + 1] += RETRY_REGULARIZATION - self._regularization
+            problem = QPProblem(
+                H,
+                problem.f,
+                problem.lb,
+                problem.ub,
+                problem.G,
+                problem.h,
+                RETRY_REGULARIZATION,
+                problem.scale,
+                problem.n,
+            )
+            left = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
+            try:
+                result = self.backend.solve(problem, x0=None, time_limit=left)
+                x, ok, status = as_answer(result.x, problem.nx), bool(result.ok), result.status
+                iterations += result.iterations
+            except Exception as exc:  # a backend of the user's may raise: it must not stop the loop
+                self.backend.reset()
+                why = f"{first}; then raised {type(exc).__name__}: {exc}"
+                return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
+            if deadline is not None and time.perf_counter() - t0 > deadline:
+                self.backend.reset()
+                why = f"{first}; the re-solve missed the deadline of {deadline * 1e3:.3g} ms ({status})"
+                return self._fallback(Z, dU, bounds, problem, StepStatus.DEADLINE, why, t0, int(iterations))
+            if x is None or not ok:
+                why = f"{first}; with the ridge {RETRY_REGULARIZATION:g} too ({status})"
+                return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
+            message = f"horizon: {first}; re-solved with the ridge {RETRY_REGULARIZATION:g}"
+            log.info("predictive step: %s", message)
         if x is None or not ok:
             why = f"{name} failed: {status}" if x is not None or result.x is None else f"{name}: non-finite answer"
             return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
@@ -568,7 +610,9 @@ class Predictive(CheckedSolver):
             why = "the planned step is not finite (the problem overflows float range)"
             return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
         slack = max(float(x[problem.n :].max()), 0.0) if problem.nx > problem.n else 0.0
-        return finish_step(Z, dU, bounds, dq, StepStatus.OPTIMAL, t0, iterations=int(iterations), slack=slack)
+        return finish_step(
+            Z, dU, bounds, dq, StepStatus.OPTIMAL, t0, iterations=int(iterations), slack=slack, message=message
+        )
 
     def _shifted(self, nx: int, n: int) -> FloatArray | None:
         """The last plan moved one stage on (each block takes the value of the block it moves into)."""
