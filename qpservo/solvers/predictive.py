@@ -27,8 +27,9 @@ name), warm-started from the last period's solution shifted by one stage (daqp w
 own last active set instead). It is not run through `qpservo.solvers.QP`'s exact active-set
 verification: the plan is an exact backend's optimum (daqp's) or an approximate one's (OSQP's,
 ProxQP's), as the backend returns it. The applied step is clipped into the servo's box, so it
-keeps every limit whatever the backend returns, and any failure ends in the clipped least-norm step
-of the one-step task, as its status says.
+keeps every limit whatever the backend returns. A plan the backend fails on is solved once more
+with a larger ridge (`RETRY_REGULARIZATION`: daqp has called feasible plans infeasible); a second
+failure ends in the clipped least-norm step of the one-step task, as its status says.
 """
 
 from __future__ import annotations
