@@ -10,8 +10,10 @@ run in rounds (each round runs every controller over all problems in turn), so m
 all alike; medians and p99 in µs, and the ratio to the baseline measured in the same run.
 
 ``--breakdown`` times the parts of a step on the same problems (kinematics, Z and the error, limits
-and terms, the solve; bookkeeping is the rest). ``--rows K`` adds K hard field-of-view rows (the
-points kept inside the image) to every servo, to show what general rows cost. ``--pink`` adds
+and terms, the solve; bookkeeping is the rest); for a predictive servo, the planner's build of its
+condensed QP and its backend, inside the whole step (the rest is everything else). ``--rows K``
+adds K hard field-of-view rows (the points kept inside the image) to every servo, to show what
+general rows cost. ``--pink`` adds
 pink's ``solve_ik`` on a comparable differential-IK step with the same backend and limits.
 """
 
@@ -129,6 +131,53 @@ def servo_parts(servo: ImageServo, problems: dict[str, np.ndarray], *, dt: float
     return parts
 
 
+PLANNER_PARTS = ("build", "backend", "rest")
+
+
+def planner_parts(servo: ImageServo, problems: dict[str, np.ndarray], *, dt: float) -> Callable[[int], list[float]]:
+    """``parts(i)``: one whole step of a predictive servo [s], split into the planner's two parts.
+
+    The step is the real ``ImageServo.step`` (with its feed-forward estimate and the warm start
+    carried from the last problem); the planner's ``build_period`` (the condensed QP and its rows)
+    and its backend's ``solve`` (workspace update and solve) are timed inside it by wrapping them on
+    the instances, and *rest* is everything else: kinematics, ``Z``, the limits, the estimate, the
+    warm start, clipping the step. Call `restore_planner` afterwards to remove the wrappers.
+    """
+    solver = servo.solver
+    backend = solver.backend
+    perf = time.perf_counter
+    spent = [0.0, 0.0]
+
+    def timed(fn: Callable[..., Any], slot: int) -> Callable[..., Any]:
+        def wrapper(*args: Any, **kwargs: Any) -> Any:
+            t = perf()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[slot] += perf() - t
+
+        return wrapper
+
+    solver.build_period = timed(solver.build_period, 0)  # instance attributes shadow the methods while timing
+    backend.solve = timed(backend.solve, 1)
+    _, one = servo_step(servo, problems, dt=dt)
+
+    def parts(i: int) -> list[float]:
+        spent[0] = spent[1] = 0.0
+        t0 = perf()
+        one(i)
+        total = perf() - t0
+        return [spent[0], spent[1], total - spent[0] - spent[1]]
+
+    return parts
+
+
+def restore_planner(servo: ImageServo) -> None:
+    """Remove the wrappers `planner_parts` put on a predictive servo's planner and backend."""
+    vars(servo.solver).pop("build_period", None)
+    vars(servo.solver.backend).pop("solve", None)
+
+
 def pink_step(qs: np.ndarray, *, dt: float, backend: str = "daqp") -> tuple[Callable[[], None], StepFn] | None:
     """``(reset, step)`` for pink's ``solve_ik`` on a camera-frame task with velocity and configuration limits."""
     try:
@@ -240,10 +289,23 @@ def main(argv: list[str] | None = None) -> int:
         gc.freeze()
     times = time_in_rounds(steps, count, args.repeat)
     breakdown: dict[str, dict[str, float]] = {}
+    planner_breakdown: dict[str, dict[str, float]] = {}
+    skipped: list[str] = []
     if args.breakdown:
         for name, servo in servos.items():
-            if callable(getattr(servo.solver, "solve_period", None)) or servo.feedforward or servo.depth_estimator:
-                continue  # the parts below are those of a one-step servo with a fixed depth
+            if callable(getattr(servo.solver, "solve_period", None)):
+                servo.reset()
+                timed = planner_parts(servo, problems, dt=args.dt)
+                try:
+                    samples = np.array([timed(i) for _ in range(args.repeat) for i in range(count)])
+                finally:
+                    restore_planner(servo)
+                med = np.median(samples, axis=0) * 1e6
+                planner_breakdown[name] = dict(zip(PLANNER_PARTS, med.tolist(), strict=True))
+                continue
+            if servo.feedforward or servo.depth_estimator:
+                skipped.append(name)  # the parts below are those of a one-step servo with a fixed depth
+                continue
             servo.reset()
             parts = servo_parts(servo, problems, dt=args.dt)
             samples = np.array([parts(i) for _ in range(args.repeat) for i in range(count)])
@@ -291,9 +353,27 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["| controller | " + " | ".join(PARTS) + " |", "|---|" + "---:|" * len(PARTS)]
         for name, parts_us in breakdown.items():
             lines.append(f"| {name} | " + " | ".join(f"{parts_us[p]:.1f}" for p in PARTS) + " |")
+    if planner_breakdown:
+        lines += [
+            "",
+            "Predictive servos, median of each part [µs] (each step timed whole, the planner's parts inside it; "
+            "medians of parts need not add up to the step's):",
+            "",
+            "| controller | build the plan (condensed QP, rows) | backend (workspace update, solve) "
+            "| rest (kinematics, Z, limits, estimate, warm start, step) |",
+            "|---|---:|---:|---:|",
+        ]
+        for name, parts_us in planner_breakdown.items():
+            lines.append(f"| {name} | " + " | ".join(f"{parts_us[p]:.1f}" for p in PLANNER_PARTS) + " |")
+    if skipped:
+        lines += [
+            "",
+            f"No breakdown for {', '.join(skipped)} (the parts are those of a one-step servo with a fixed depth).",
+        ]
     print("\n".join(lines))
     if args.json:
-        args.json.write_text(json.dumps({"environment": env, "rows": rows, "breakdown": breakdown}, indent=2))
+        payload = {"environment": env, "rows": rows, "breakdown": breakdown, "planner_breakdown": planner_breakdown}
+        args.json.write_text(json.dumps(payload, indent=2))
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text("\n".join(lines) + "\n")

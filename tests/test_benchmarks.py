@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,22 @@ def test_step_timing_breakdown_rows_and_frozen_gc(tmp_path: Path, capsys: pytest
     assert step_timing.main([*flags, "--gc", "freeze", "--json", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| mpc-daqp-acc |" in printed and "freeze" in printed
-    assert out.stat().st_size > 0
+    assert "Predictive servos, median of each part" in printed
+    data = json.loads(out.read_text())
+    assert set(data["breakdown"]) == {"pinv-scale", "qp-daqp-acc"}
+    parts = data["planner_breakdown"]["mpc-daqp-acc"]
+    assert set(parts) == {"build", "backend", "rest"} and all(v > 0.0 for v in parts.values())
+
+
+def test_step_timing_planner_breakdown_leaves_the_planner_as_it_was() -> None:
+    problems = step_timing.record_problems("medium", 3, 0.01)
+    servo = step_timing.make_servo("mpc-daqp-acc", problems, 0)
+    parts = step_timing.planner_parts(servo, problems, dt=0.01)
+    build, backend, rest = parts(0)
+    assert build > 0.0 and backend > 0.0 and rest > 0.0
+    step_timing.restore_planner(servo)
+    assert "build_period" not in vars(servo.solver) and "solve" not in vars(servo.solver.backend)
+    assert servo.step(problems["q"][1], problems["pixels"][1], dt=0.01, v_prev=problems["v"][1]).step.iterations > 0
 
 
 def test_step_timing_rejects_bad_flags() -> None:
