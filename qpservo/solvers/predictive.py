@@ -4,10 +4,11 @@ N is fixed (``horizon=N``) or, by default (``horizon="auto"``), follows the peri
 `DEFAULT_HORIZON` periods spanning at least `DEFAULT_LOOKAHEAD` seconds (10 periods at ΔT >= 20 ms,
 20 at 10 ms), at most `MAX_AUTO_HORIZON`.
 
-Over the horizon the image model is ``s_{j+1} = s_j + Z dq_j + ŝ`` (``Z`` held at its current value,
-``ŝ`` the target's predicted image motion per period, constant: what a constant-velocity estimate
-predicts). The error after stage ``j`` is ``e_{j+1} = e_0 − (j+1) ŝ − Z D_j`` with ``D_j`` the joint
-displacement after ``j + 1`` steps, and the cost asks it to follow the servo's own reference,
+Over the horizon the image model is ``s_{j+1} = s_j + Z dq_j + ŝ_j`` (``Z`` held at its current
+value, ``ŝ_j = decay^j ŝ`` the target's predicted image motion in stage ``j``, ``ŝ`` the estimate's
+motion per period). The error after stage ``j`` is
+``e_{j+1} = e_0 − (1 + decay + … + decay^j) ŝ − Z D_j``, with ``D_j`` the joint displacement after
+``j + 1`` steps, and the cost asks it to follow the servo's own reference,
 ``e_{j+1} → (1 − λ)^{j+1} e_0`` (with ``λ = 1``, zero at every stage; with ``N = 1`` this is exactly
 the one-step QP).
 
