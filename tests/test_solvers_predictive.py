@@ -460,3 +460,23 @@ def test_the_sweeps_daqp_failures_on_the_slow_sequence_are_planned_again() -> No
     s = trace.summary()
     assert s["fallbacks"] == 0  # 9 before the re-solve
     assert s["rms_error_after_start_px"] < 5.0  # 11.05 px with those 9 fallbacks, 3.59 without
+
+
+def test_the_planner_keeps_its_problems_shape_when_the_later_rows_come_and_go() -> None:
+    # A period with later-stage rows, then one without: the second keeps the first's slack, idle,
+    # so the backend updates its workspace instead of setting it up afresh (13 set-ups on medium,
+    # 3 points, 10 ms before, 5 now); its plan is the one a fresh planner makes.
+    mpc = Predictive(10)
+    near = period(1, near_limit=True)
+    first = mpc.build_period(near[0], near[1], near[2], limits=ACC)
+    assert first.nx > first.n  # the later stages' rows, with their slack
+    ctx = dataclasses.replace(period(2)[0], v_prev=np.zeros(ROBOT.n))  # at rest: no stage reaches a limit
+    bounds, rows, _ = bounds_from_limits(ACC, ctx)
+    second = mpc.build_period(ctx, bounds, rows, limits=ACC)
+    fresh = Predictive(10).build_period(ctx, bounds, rows, limits=ACC)
+    assert fresh.nx == fresh.n and fresh.m == 0  # nothing to slacken
+    assert second.H.shape == first.H.shape and second.G.shape == first.G.shape
+    ours, theirs = Predictive(10).backend.solve(second), Predictive(10).backend.solve(fresh)
+    assert ours.ok and theirs.ok
+    np.testing.assert_allclose(ours.x[: fresh.nx], theirs.x, rtol=1e-9, atol=1e-12)
+    assert abs(ours.x[fresh.nx :]).max() <= 1e-12  # the idle slack

@@ -776,7 +776,11 @@ class Predictive(CheckedSolver):
                 f[:n] += t.r + P.dot(p)
 
         inv = 1.0 / scale
-        ns = len(soft)
+        # A soft set the last problem had and this one has not (the later stages' rows come and go)
+        # keeps its slack, idle (no rows, so 0), so that the problem keeps its shape and the backend
+        # updates its workspace instead of setting it up afresh.
+        idle = self._total - nx - len(soft) if self._capacity and self._total > nx + len(soft) else 0
+        ns = len(soft) + idle
         total = nx + ns
         ridge = self._regularization
         if ns == 0:
@@ -788,6 +792,8 @@ class Predictive(CheckedSolver):
             Hs[:nx, :nx] = H
             Hs *= inv
             Hs.flat[:: total + 1] += ridge
+            for j in range(len(soft), ns):
+                Hs[nx + j, nx + j] += HORIZON_LIMIT_WEIGHT  # an idle slack: weighted as the later stages'
             fs = np.zeros(total)
             fs[:nx] = f * inv
             lbs = np.concatenate((lb, np.zeros(ns)))
