@@ -480,3 +480,14 @@ def test_the_planner_keeps_its_problems_shape_when_the_later_rows_come_and_go() 
     assert ours.ok and theirs.ok
     np.testing.assert_allclose(ours.x[: fresh.nx], theirs.x, rtol=1e-9, atol=1e-12)
     assert abs(ours.x[fresh.nx :]).max() <= 1e-12  # the idle slack
+
+
+def test_an_idle_slack_is_kept_only_for_a_problem_of_the_same_moves() -> None:
+    mpc = Predictive(moves=None)  # one move per stage: the variables follow the automatic horizon
+    near = period(1, dt=0.01, near_limit=True)
+    first = mpc.build_period(near[0], near[1], near[2], limits=ACC)  # 20 periods at 10 ms, with rows
+    assert first.nx > first.n == 20 * ROBOT.n
+    ctx = dataclasses.replace(period(2, dt=0.02)[0], v_prev=np.zeros(ROBOT.n))
+    bounds, rows, _ = bounds_from_limits(ACC, ctx)
+    second = mpc.build_period(ctx, bounds, rows, limits=ACC)  # 10 periods at 20 ms, no later rows
+    assert second.n == 10 * ROBOT.n and second.nx == second.n  # no slacks of the other problem

@@ -300,6 +300,7 @@ class Predictive(CheckedSolver):
         self._last: FloatArray | None = None  # the last plan (moves and slacks), for the warm start
         self._capacity = 0  # rows of the last problem (padded), and its variables
         self._total = 0
+        self._total_moves = 0  # the moves' variables of that problem (its slacks are the rest)
         self.backend = backend  # a name or an instance: the setter makes the backend
         self.field_of_view = field_of_view
         self._strict = flag(strict, "strict")
@@ -329,7 +330,7 @@ class Predictive(CheckedSolver):
         self._backend, self.backend_name = backend_of(value, tolerance=self._tolerance)
         self.name = f"mpc-{self.backend_name}"
         self._last = None
-        self._capacity = self._total = 0
+        self._capacity = self._total = self._total_moves = 0
 
     field_of_view = Switch("Keep the later stages' predicted pixels in the image (a bool).")
 
@@ -779,7 +780,8 @@ class Predictive(CheckedSolver):
         # A soft set the last problem had and this one has not (the later stages' rows come and go)
         # keeps its slack, idle (no rows, so 0), so that the problem keeps its shape and the backend
         # updates its workspace instead of setting it up afresh.
-        idle = self._total - nx - len(soft) if self._capacity and self._total > nx + len(soft) else 0
+        kept = self._capacity and self._total_moves == nx and self._total > nx + len(soft)
+        idle = self._total - nx - len(soft) if kept else 0
         ns = len(soft) + idle
         total = nx + ns
         ridge = self._regularization
@@ -807,6 +809,7 @@ class Predictive(CheckedSolver):
             if m > self._capacity or total != self._total:
                 self._capacity = max(m, 2 * self._capacity if total == self._total else 0, 8)
                 self._total = total
+                self._total_moves = nx
             Gs = np.zeros((self._capacity, total))
             r = 0
             for i, G in enumerate(rows):
@@ -1003,7 +1006,7 @@ class Predictive(CheckedSolver):
     def reset(self) -> None:
         """Forget the plan (the warm start) and the backend workspaces."""
         self._last = None
-        self._capacity = self._total = 0
+        self._capacity = self._total = self._total_moves = 0
         self._chosen = False
         self.backend.reset()
         self.one_step.reset()
