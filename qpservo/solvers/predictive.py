@@ -40,7 +40,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -166,6 +166,19 @@ def check_moves(moves: object, horizon: int) -> int:
     if not 1 <= m <= horizon:
         raise RangeError(f"moves: expected a whole number of free moves in [1, horizon = {horizon}] or None, got {m}")
     return m
+
+
+class _Attempt(NamedTuple):
+    """One backend solve of the plan: the checked answer (None if missing or not finite), whether the
+    backend reported success, its status and iterations, whether it returned an answer the check
+    refused, and ``(status, what)`` if it raised or missed the deadline (else None)."""
+
+    x: FloatArray | None
+    ok: bool
+    status: str
+    iterations: int
+    rejected: bool
+    failed: tuple[StepStatus, str] | None
 
 
 class _Structure:
@@ -545,67 +558,36 @@ class Predictive(CheckedSolver):
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:  # pragma: no cover - defensive
             log.exception("predictive step: building the horizon failed")
             return self._fallback(Z, dU, bounds, None, StepStatus.FALLBACK, f"building the horizon failed: {exc}", t0)
-        warm = self._shifted(problem.nx, n)
-        budget = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
         name = getattr(self.backend, "name", type(self.backend).__name__)
-        try:
-            result = self.backend.solve(problem, x0=warm, time_limit=budget)
-            x, ok, status, iterations = (
-                as_answer(result.x, problem.nx),
-                bool(result.ok),
-                result.status,
-                result.iterations,
-            )
-        except Exception as exc:  # a backend of the user's may raise: it must not stop the loop
-            self.backend.reset()
-            return self._fallback(
-                Z, dU, bounds, problem, StepStatus.FALLBACK, f"{name} raised {type(exc).__name__}: {exc}", t0
-            )
-        if deadline is not None and time.perf_counter() - t0 > deadline:
-            self.backend.reset()
-            why = f"{name} missed the deadline of {deadline * 1e3:.3g} ms ({status})"
-            return self._fallback(Z, dU, bounds, problem, StepStatus.DEADLINE, why, t0, int(iterations))
+        x, ok, status, iterations, rejected, failed = self._call(problem, self._shifted(problem.nx, n), deadline, t0)
+        if failed is not None:
+            kind, what = failed
+            why = f"{name} raised {what}" if kind is StepStatus.FALLBACK else f"{name} missed {what}"
+            return self._fallback(Z, dU, bounds, problem, kind, why, t0, iterations)
         message = ""
         if (x is None or not ok) and self._regularization < RETRY_REGULARIZATION:
             # A plan always exists (the later stages' rows are soft, the first stage's box is the
             # servo's), but daqp, a dual method, has called such problems infeasible: the null
             # direction of Z in each move leaves H with eigenvalues of the ridge's size. Once more
             # with the ridge the one-step QP gives rows (`qp.ROW_REGULARIZATION`).
-            first = f"{name} failed ({status})" if x is not None or result.x is None else f"{name}: non-finite answer"
+            first = f"{name}: non-finite answer" if rejected else f"{name} failed ({status})"
             H = problem.H.copy()
             H.flat[:: problem.nx + 1] += RETRY_REGULARIZATION - self._regularization
-            problem = QPProblem(
-                H,
-                problem.f,
-                problem.lb,
-                problem.ub,
-                problem.G,
-                problem.h,
-                RETRY_REGULARIZATION,
-                problem.scale,
-                problem.n,
-            )
-            left = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
-            try:
-                result = self.backend.solve(problem, x0=None, time_limit=left)
-                x, ok, status = as_answer(result.x, problem.nx), bool(result.ok), result.status
-                iterations += result.iterations
-            except Exception as exc:  # a backend of the user's may raise: it must not stop the loop
-                self.backend.reset()
-                why = f"{first}; then raised {type(exc).__name__}: {exc}"
-                return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
-            if deadline is not None and time.perf_counter() - t0 > deadline:
-                self.backend.reset()
-                why = f"{first}; the re-solve missed the deadline of {deadline * 1e3:.3g} ms ({status})"
-                return self._fallback(Z, dU, bounds, problem, StepStatus.DEADLINE, why, t0, int(iterations))
+            problem = problem._replace(H=H, rho=RETRY_REGULARIZATION)
+            x, ok, status, more, rejected, failed = self._call(problem, None, deadline, t0)
+            iterations += more
+            if failed is not None:
+                kind, what = failed
+                again = "then raised" if kind is StepStatus.FALLBACK else "the re-solve missed"
+                return self._fallback(Z, dU, bounds, problem, kind, f"{first}; {again} {what}", t0, iterations)
             if x is None or not ok:
                 why = f"{first}; with the ridge {RETRY_REGULARIZATION:g} too ({status})"
-                return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
+                return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, iterations)
             message = f"horizon: {first}; re-solved with the ridge {RETRY_REGULARIZATION:g}"
             log.info("predictive step: %s", message)
         if x is None or not ok:
-            why = f"{name} failed: {status}" if x is not None or result.x is None else f"{name}: non-finite answer"
-            return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, int(iterations))
+            why = f"{name}: non-finite answer" if rejected else f"{name} failed: {status}"
+            return self._fallback(Z, dU, bounds, problem, StepStatus.FALLBACK, why, t0, iterations)
         self._last = x
         p = context.v_prev * (context.dt - context.tau)
         dq = np.minimum(np.maximum(x[:n] + p, bounds.lb), bounds.ub)
@@ -616,6 +598,24 @@ class Predictive(CheckedSolver):
         return finish_step(
             Z, dU, bounds, dq, StepStatus.OPTIMAL, t0, iterations=int(iterations), slack=slack, message=message
         )
+
+    def _call(self, problem: QPProblem, x0: FloatArray | None, deadline: float | None, t0: float) -> _Attempt:
+        """One backend solve within what is left of the deadline (the workspace reset if it raised
+        or took too long)."""
+        budget = None if deadline is None else max(deadline - (time.perf_counter() - t0), 0.0)
+        try:
+            result = self.backend.solve(problem, x0=x0, time_limit=budget)
+            x = as_answer(result.x, problem.nx)
+            ok, status, iterations = bool(result.ok), result.status, int(result.iterations)
+        except Exception as exc:  # a backend of the user's may raise: it must not stop the loop
+            self.backend.reset()
+            return _Attempt(None, False, "", 0, False, (StepStatus.FALLBACK, f"{type(exc).__name__}: {exc}"))
+        rejected = x is None and result.x is not None
+        if deadline is not None and time.perf_counter() - t0 > deadline:
+            self.backend.reset()
+            late = (StepStatus.DEADLINE, f"the deadline of {deadline * 1e3:.3g} ms ({status})")
+            return _Attempt(x, ok, status, iterations, rejected, late)
+        return _Attempt(x, ok, status, iterations, rejected, None)
 
     def _shifted(self, nx: int, n: int) -> FloatArray | None:
         """The last plan moved one stage on (each block takes the value of the block it moves into)."""
