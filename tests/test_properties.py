@@ -43,6 +43,14 @@ from qpservo.errors import BoundsError, NonFiniteError, QpservoError, ShapeError
 ROBOT = pa10()
 CAMERA = pa10_camera()
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+#: Measurement faults and a backend fault, drawn by the closed-loop property tests.
+LOOP_FAULTS = {
+    "noise": st.sampled_from([0.0, 0.5, 5.0]),
+    "drop": st.sampled_from([0.0, 0.1, 0.3]),
+    "outliers": st.sampled_from([0.0, 0.05]),
+    "nan": st.sampled_from([0.0, 0.05]),
+    "fault": st.sampled_from(["raises", "nan", "wrong-shape", "out-of-box", "stopped-short", "returns-none"]),
+}
 LOOP_SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False, allow_infinity=False)
@@ -286,11 +294,7 @@ def test_image_servo_step_with_random_limits_is_finite_and_inside_its_bounds(
 
 @LOOP_SETTINGS
 @given(
-    noise=st.sampled_from([0.0, 0.5, 5.0]),
-    drop=st.sampled_from([0.0, 0.1, 0.3]),
-    outliers=st.sampled_from([0.0, 0.05]),
-    nan=st.sampled_from([0.0, 0.05]),
-    fault=st.sampled_from(["raises", "nan", "wrong-shape", "out-of-box", "stopped-short", "returns-none"]),
+    **LOOP_FAULTS,
     backend=st.sampled_from(["daqp", "proxqp", "osqp"]),
     seed=st.integers(0, 1000),
 )
@@ -310,11 +314,7 @@ def test_simulate_with_faults_runs_to_the_end_inside_the_limits(
 
 @LOOP_SETTINGS
 @given(
-    noise=st.sampled_from([0.0, 0.5, 5.0]),
-    drop=st.sampled_from([0.0, 0.1, 0.3]),
-    outliers=st.sampled_from([0.0, 0.05]),
-    nan=st.sampled_from([0.0, 0.05]),
-    fault=st.sampled_from(["raises", "nan", "wrong-shape", "out-of-box", "stopped-short", "returns-none"]),
+    **LOOP_FAULTS,
     dt=st.sampled_from([0.05, 0.02, 0.01, 0.005]),
     seed=st.integers(0, 1000),
 )
