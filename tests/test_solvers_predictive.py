@@ -491,3 +491,22 @@ def test_an_idle_slack_is_kept_only_for_a_problem_of_the_same_moves() -> None:
     bounds, rows, _ = bounds_from_limits(ACC, ctx)
     second = mpc.build_period(ctx, bounds, rows, limits=ACC)  # 10 periods at 20 ms, no later rows
     assert second.n == 10 * ROBOT.n and second.nx == second.n  # no slacks of the other problem
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10_000), st.booleans(), st.booleans()), min_size=2, max_size=6))
+def test_one_planner_over_periods_whose_rows_come_and_go_plans_as_a_fresh_one(periods) -> None:  # type: ignore[no-untyped-def]
+    # The kept shape (idle slacks, padded rows, the backend's workspace) must leave no trace: each
+    # period's step is finite, in its box, and as good as a fresh planner's on the same period.
+    mpc = Predictive(10)
+    for seed, near, still in periods:
+        ctx, bounds, rows, dU = period(seed, near_limit=near)
+        if still:  # at rest: no later stage reaches a limit, the rows go
+            ctx = dataclasses.replace(ctx, v_prev=np.zeros(ROBOT.n))
+            bounds, rows, _ = bounds_from_limits(ACC, ctx)
+        step = mpc.solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+        fresh = Predictive(10).solve_period(ctx, dU, bounds, rows, (), limits=ACC, gain=1.0, deadline=None)
+        assert np.isfinite(step.dq).all()
+        assert (step.dq >= bounds.lb).all() and (step.dq <= bounds.ub).all()
+        assert step.status is fresh.status
+        assert step.objective == pytest.approx(fresh.objective, rel=1e-6, abs=1e-6)
