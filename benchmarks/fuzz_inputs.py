@@ -302,9 +302,9 @@ def catalogue() -> list[BadCase]:
         add("FieldOfView", arg, text, lambda kw=kw: FieldOfView(**kw))
     for text, kw in (
         ("weight -1", {"weight": -1.0}),
-        ("gain 2", {"gain": 2.0}),
-        ("gain nan", {"gain": math.nan}),
-        ("null_space yes", {"null_space": "yes"}),
+        ("rate 0", {"rate": 0.0}),
+        ("rate nan", {"rate": math.nan}),
+        ("space yes", {"space": "yes"}),
     ):
         arg = next(iter(kw))
         add("Posture", arg, text, lambda kw=kw: Posture(**kw))

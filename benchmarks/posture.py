@@ -8,8 +8,8 @@ in how many runs the lost steps or the limit violations change.
 
 Example::
 
-    python -m benchmarks.posture                        # qp-daqp, Posture() (null space), 216 runs
-    python -m benchmarks.posture --ridge --gain 0.01    # the whole pull (a ridge), a tenth the gain
+    python -m benchmarks.posture                          # qp-daqp, Posture() (the arm's self-motion), 216 runs
+    python -m benchmarks.posture --space task --rate 0.3  # in the null space of Z, a slower pull
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from qpservo.sequences import SEQUENCE_NAMES
+from qpservo.terms import POSTURE_SPACES
 
 from .common import controller_names, csv_list, get_controller, pa10_models, positive_seconds
 from .compare import DT_GRID
@@ -45,15 +46,15 @@ KEYS = (
 @dataclass(frozen=True)
 class PostureRun:
     """One run of the sweep: a controller, a sequence, a number of points, a control period [s],
-    and the posture's weight, gain and form."""
+    and the posture's weight, rate [1/s] and space."""
 
     controller: str
     sequence: str
     points: int
     dt: float
     weight: float
-    gain: float
-    null_space: bool
+    rate: float
+    space: str
 
 
 def posture_run(run: PostureRun) -> dict[str, Any]:
@@ -83,7 +84,7 @@ def posture_run(run: PostureRun) -> dict[str, Any]:
         "dt": run.dt,
     }
     last = {}
-    for label, extra in (("plain", ()), ("posture", (Posture(run.weight, gain=run.gain, null_space=run.null_space),))):
+    for label, extra in (("plain", ()), ("posture", (Posture(run.weight, rate=run.rate, space=run.space),))):
         options = controller.servo_options(0.5)
         options["terms"] = tuple(options.get("terms", ())) + extra
         trace = simulate(robot, camera, run.sequence, run.points, solver=controller.solver(), dt=run.dt, **options)
@@ -168,9 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     qp = [n for n in controller_names("velocity") if n.startswith("qp-")]
     p.add_argument("--controllers", type=csv_list(str, qp), default=("qp-daqp",), help="comma list (default qp-daqp)")
-    p.add_argument("--weight", type=_positive, default=1e-4, help="Posture weight (default 1e-4)")
-    p.add_argument("--gain", type=_positive, default=0.1, help="Posture gain, the fraction per period (default 0.1)")
-    p.add_argument("--ridge", action="store_true", help="the whole pull, Posture(null_space=False)")
+    p.add_argument("--weight", type=_positive, default=1e-9, help="Posture weight, the priority (default 1e-9)")
+    p.add_argument("--rate", type=_positive, default=1.0, help="Posture rate [1/s] (default 1)")
+    p.add_argument("--space", choices=POSTURE_SPACES, default="arm", help="where the pull acts (default arm)")
     p.add_argument("--sequences", type=csv_list(str, SEQUENCE_NAMES), default=SEQUENCE_NAMES, help="default: all three")
     p.add_argument("--points", type=csv_list(int, (1, 3)), default=(1, 3), help="default 1,3")
     p.add_argument(
@@ -187,10 +188,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep twice per controller and print the table; 0 on success."""
     args = build_parser().parse_args(argv)
-    if args.gain > 1.0:
-        build_parser().error(f"--gain: expected a fraction per period in (0, 1], got {args.gain}")
     runs = [
-        PostureRun(c, s, n, dt, args.weight, args.gain, not args.ridge)
+        PostureRun(c, s, n, dt, args.weight, args.rate, args.space)
         for c in args.controllers
         for s in args.sequences
         for n in args.points
@@ -202,9 +201,8 @@ def main(argv: list[str] | None = None) -> int:
             records = list(pool.map(posture_run, runs, chunksize=4))
     else:
         records = [posture_run(r) for r in runs]
-    form = "the whole pull (null_space=False)" if args.ridge else "in the null space of Z"
     print(
-        f"Posture(weight={args.weight:g}, gain={args.gain:g}), {form}, against no term: "
+        f"Posture(weight={args.weight:g}, rate={args.rate:g} /s, space={args.space!r}) against no term: "
         f"{len(runs)} runs × 2 in {time.perf_counter() - t0:.0f} s. Change of the largest error after step 0:\n"
     )
     print(markdown(summarize(records, threshold=args.threshold), threshold=args.threshold))

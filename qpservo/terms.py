@@ -1,23 +1,24 @@
 """Objective terms computed every control period: each turns the period's `StepContext` into
 ``½ dqᵀ P dq + rᵀ dq`` (a `qpservo.solvers.QuadraticTerm`), added to the step QP's objective.
 
-Built-in: `Posture`, a small pull toward a reference configuration. Write your own by subclassing
-`Term` and implementing ``compute(context) -> QuadraticTerm``.
+Built-in: `Posture`, a pull toward a reference configuration below the image task in priority.
+Write your own by subclassing `Term` and implementing ``compute(context) -> QuadraticTerm``.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import FixedSettings, FloatArray, flag, positive_float
+from ._validation import FixedSettings, FloatArray, positive_float
 from .errors import NonFiniteError, RangeError, ShapeError
 from .limits import StepContext
 from .solvers.problem import QuadraticTerm, mean_diagonal
 
-__all__ = ["Posture", "Term", "null_space_basis"]
+__all__ = ["POSTURE_SPACES", "Posture", "Term", "null_space_basis"]
 
 NULL_SPACE_TOL = 1e-10
 """A singular value of ``Z`` below this × the largest counts as zero (its direction is null)."""
@@ -97,55 +98,69 @@ class Term(FixedSettings):
         raise NotImplementedError
 
 
+#: The spaces a `Posture` pulls in (see its ``space``).
+POSTURE_SPACES = ("arm", "task", "joint")
+
+
 class Posture(Term):
-    """A pull toward a reference configuration, in the task's null space.
+    """A pull toward a reference configuration, below the image task in priority.
 
-    ``½ w ‖N (dq − g (q_ref − q))‖²`` with ``N = I − Z⁺Z`` the projector onto the null space of ``Z``
-    (the arm's redundancy: the joint motions the image model does not see) and ``w = weight`` × the
-    mean diagonal of ``ZᵀZ`` (so the weight means the same on every robot and camera). The image task
-    keeps every direction it sees; the posture decides the others. Each period it asks for the
-    fraction ``g`` of the way to ``q_ref``. With ``null_space=False`` the pull is the plain
-    ``½ w ‖dq − g (q_ref − q)‖²``: a ridge, which also damps the task's weakest directions.
+    ``½ w ‖dq − g N (q_ref − q)‖²``: a ridge of weight ``w = weight`` × the mean diagonal of
+    ``ZᵀZ`` (so that the weight means the same on every robot and camera) toward a reference step,
+    the fraction ``g = 1 − exp(−rate ΔT)`` of the way to ``q_ref`` projected by ``N``:
 
-    What it costs in tracking (``weight = 1e-4``, ``gain = 0.1``; the 216 runs of the default
-    comparison sweep, qp-daqp, against no term: ``python -m benchmarks.posture``): the largest error
-    after step 0 changes by 0.009 px in the median run, by 0.1 px or more in 59 runs (34 of the 108
-    one-point runs, 25 of the 108 three-point runs) and by up to 8.4 px (fast, 1 point, ΔT = 5 ms);
-    no limit is broken and no step lost. The pull does not
-    trade image error within a period; what changes is the path: the null-space motion takes a
-    share of the velocity budget, and with one point (a 5-D null space) it moves the camera along
-    what the point does not see (its depth, the roll about its ray), so every later ``Z`` differs.
-    It scales with ``gain`` (0.01: 25 runs of 216 at 0.1 px or more, up to 2.2 px). With
-    ``null_space=False`` the median change is 0.25 px and 142 runs change by 0.1 px or more, every
-    three-point run among them (median 2.1 px, up to 5.5 px on slow at ΔT = 1 s: the ridge damps the
-    weakest direction of a nearly singular ``Z``).
+    - ``space="arm"`` (default): ``N`` projects onto the null space of the camera Jacobian ``J``,
+      the arm's self-motion. The camera does not move for the posture's sake (to first order), so
+      the image does not either, with any number of points. A 7-joint arm has one such direction;
+      an arm with six joints or fewer has none (the term is then a ridge toward the step 0).
+    - ``space="task"``: the null space of ``Z``, everything the image model does not see. With one
+      point that includes moving the camera along the point's ray (changing its depth) and rolling
+      about it, which changes how later pixel errors respond.
+    - ``space="joint"``: no projection, the whole pull.
+
+    The weight is a priority, not a strength. At the default 1e-9 the term decides what the task
+    leaves free and trades no image error for it (it is 1e4 × the QP's own regularisation, so it,
+    not the minimum norm, chooses the free directions); the pull's strength is ``rate``. A larger
+    weight lets the posture trade image error for its pull on the periods where the box binds (at
+    1e-6, 52 of the sweep's 216 runs change by 0.1 px or more). With no pull (``rate`` → 0) the
+    term changes nothing: the reference step is 0, as the least-norm step's is.
+
+    What it costs in tracking (the defaults; the 216 runs of the default comparison sweep, qp-daqp,
+    against no term: ``python -m benchmarks.posture``): the largest error after step 0 changes by
+    under 0.001 px in the median run, by 0.1 px or more in 2 runs, by up to 0.28 px (fast, 3 points,
+    ΔT = 20 ms); no limit is broken and no step lost. Within a period the image step is unchanged;
+    what changes is the path: the arm's configuration differs, and with it the later ``Z`` and the
+    periods where the box binds (that run moves by 0.4 px at some step when its start moves by
+    1e-5 rad). With ``space="task"`` or ``"joint"`` 22 runs change by 0.1 px or more, by up to
+    0.99 px (fast, 1 point, 5 ms): with one point the pull moves the camera along the point's ray.
 
     Parameters
     ----------
     weight
-        Relative weight, > 0 (default 1e-4).
+        Relative weight (the priority against the image task), > 0 (default 1e-9).
     q_ref
         ``(nq,)`` reference configuration [rad]; None: the robot's home, read when the servo is built.
-    gain
-        ``g``, the fraction of the way to ``q_ref`` asked for in one period, in (0, 1].
-    null_space
-        Project the pull onto the null space of ``Z`` (default), or use it whole (a ridge).
+    rate
+        How fast the pull closes the gap to ``q_ref`` [1/s], > 0: each period asks for the fraction
+        ``1 − exp(−rate ΔT)`` of the way (a first-order approach with time constant ``1/rate``, the
+        same at every ΔT). Default 1.
+    space
+        ``"arm"`` (default), ``"task"`` or ``"joint"``: where the pull acts (above).
     """
 
     name = "posture"
     trusted = True
 
-    _settings = ("weight", "gain", "null_space")
+    _settings = ("weight", "rate", "space")
 
     def __init__(
-        self, weight: float = 1e-4, *, q_ref: ArrayLike | None = None, gain: float = 0.1, null_space: bool = True
+        self, weight: float = 1e-9, *, q_ref: ArrayLike | None = None, rate: float = 1.0, space: str = "arm"
     ) -> None:
         self.weight = positive_float(weight, "weight", what="a relative weight")
-        g = positive_float(gain, "gain", what="a fraction of the way per period")
-        if g > 1.0:
-            raise RangeError(f"gain: expected a fraction of the way to q_ref per period in (0, 1], got {g}")
-        self.gain = g
-        self.null_space = flag(null_space, "null_space")
+        self.rate = positive_float(rate, "rate", what="a rate", units="1/s")
+        if not isinstance(space, str) or space not in POSTURE_SPACES:
+            raise RangeError(f"space: expected one of {POSTURE_SPACES}, got {space!r}")
+        self.space = space
         self._given = q_ref
         self.q_ref: FloatArray | None = None
         self._read: tuple[Any, Any, Any] | None = None  # the robot, home and limits q_ref was read for
@@ -171,8 +186,8 @@ class Posture(Term):
         self.q_ref = robot.check_within_limits(q, name="q_ref").copy()
         self._read = (robot, robot.home, robot.limits)
 
-    def compute(self, context: StepContext) -> QuadraticTerm:
-        """``P = w N``, ``r = −w g N (q_ref − q)`` (``N = I`` with ``null_space=False`` or no ``Z``).
+    def reference_step(self, context: StepContext) -> FloatArray:
+        """The step the term pulls toward, ``g N (q_ref − q)`` [rad], ``(n,)``.
 
         Reads ``q_ref`` first (`check`) if the servo has not, or if the robot, its home or its limits
         are not those it was read for.
@@ -180,15 +195,13 @@ class Posture(Term):
         Parameters
         ----------
         context
-            The period's context (uses ``q``, ``Z`` for the null space and the weight's scale, and
-            the robot).
+            The period's context (uses ``q``, ``dt``, the robot, and ``Z`` with ``space="task"``).
 
         Returns
         -------
-        term : QuadraticTerm
-            ``P``: ``(n, n)`` the weight on the null space of ``Z`` [px²/rad²] (``weight`` × the mean
-            diagonal of ``ZᵀZ``), or ``(n,)`` the diagonal weight with ``null_space=False`` or on a
-            period without ``Z`` (then ``weight`` alone); ``r``: ``(n,)`` [px²/rad].
+        ndarray
+            ``(n,)`` [rad]; with ``space="task"`` and no ``Z`` (a period without a measurement), the
+            whole pull.
         """
         robot = context.robot
         read = self._read
@@ -196,16 +209,36 @@ class Posture(Term):
             # First use, another robot (a term shared by two servos), or a new home or new limits.
             self.check(robot, context.camera)
         assert self.q_ref is not None
-        Z = context.Z
         error = robot.difference(context.q, self.q_ref)
-        if Z is None:
-            return QuadraticTerm(np.full(error.shape[0], self.weight), (-self.weight * self.gain) * error)
-        w = self.weight * mean_diagonal(Z)
-        if not self.null_space:
-            return QuadraticTerm(np.full(error.shape[0], w), (-w * self.gain) * error)
-        B = null_space_basis(Z)
-        N = B.dot(B.T)
-        return QuadraticTerm(w * N, (-w * self.gain) * N.dot(error))
+        error *= -math.expm1(-self.rate * context.dt)
+        if self.space == "joint":
+            return error
+        if self.space == "arm":
+            B = null_space_basis(robot.camera_jacobian(context.q))
+        elif context.Z is not None:
+            B = null_space_basis(context.Z)
+        else:
+            return error
+        return B.dot(B.T.dot(error))
+
+    def compute(self, context: StepContext) -> QuadraticTerm:
+        """``P = w I`` (as its diagonal), ``r = −w`` × `reference_step`.
+
+        Parameters
+        ----------
+        context
+            The period's context (uses ``q``, ``dt``, ``Z`` for the weight's scale, and the robot).
+
+        Returns
+        -------
+        term : QuadraticTerm
+            ``P``: ``(n,)`` the diagonal weight [px²/rad²] (``weight`` × the mean diagonal of
+            ``ZᵀZ``, or ``weight`` alone on a period without ``Z``); ``r``: ``(n,)`` [px²/rad].
+        """
+        reference = self.reference_step(context)
+        Z = context.Z
+        w = self.weight if Z is None else self.weight * mean_diagonal(Z)
+        return QuadraticTerm(np.full(reference.shape[0], w), -w * reference)
 
     def __repr__(self) -> str:
-        return f"Posture(weight={self.weight!r}, gain={self.gain!r}, null_space={self.null_space!r})"
+        return f"Posture(weight={self.weight!r}, rate={self.rate!r}, space={self.space!r})"

@@ -85,12 +85,12 @@ def test_posture_benchmark_compares_the_same_runs_with_and_without_the_term(caps
     from benchmarks.common import get_controller, pa10_models
     from qpservo import simulate
 
-    run = posture.PostureRun("qp-daqp", "slow", 1, 0.05, 1e-4, 0.5, True)
+    run = posture.PostureRun("qp-daqp", "slow", 1, 0.05, 1e-9, 10.0, "arm")
     record = posture.posture_run(run)
     robot, camera = pa10_models()
     plain = simulate(robot, camera, "slow", 1, solver=get_controller("qp-daqp").solver(), dt=0.05).summary()
     assert record["plain"] == {k: plain[k] for k in posture.KEYS}  # the baseline is the plain run
-    assert record["moved"] > 1e-3  # the posture did move the arm: the comparison is not vacuous
+    assert record["moved"] > 1e-4  # the posture did move the arm: the comparison is not vacuous
     rows = posture.summarize([record], threshold=1e9)
     assert rows[0]["runs"] == 1 and rows[0]["over"] == 0 and rows[0]["violations_changed"] == 0
     assert posture.main(["--sequences", "slow", "--points", "1", "--dt", "0.5,1.0"]) == 0
@@ -100,7 +100,8 @@ def test_posture_benchmark_compares_the_same_runs_with_and_without_the_term(caps
 def test_posture_benchmark_rejects_bad_flags() -> None:
     from benchmarks import posture
 
-    for flags in (["--gain", "2"], ["--weight", "0"], ["--controllers", "pink"], ["--dt", "-0.1"], ["--points", "2"]):
+    bad = (["--rate", "0"], ["--space", "camera"], ["--weight", "0"], ["--controllers", "pink"], ["--dt", "-0.1"])
+    for flags in (*bad, ["--points", "2"]):
         with pytest.raises(SystemExit) as info:
             posture.main(flags)
         assert info.value.code == 2

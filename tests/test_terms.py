@@ -1,5 +1,5 @@
-"""Tests of qpservo.terms: the posture term's formula, its optimum against BVLS, and that it acts in the
-task's null space."""
+"""Tests of qpservo.terms: the posture term's formula, its optimum against BVLS and quadprog, that it
+acts where the camera (or the image) does not see, and that without a pull it changes nothing."""
 
 from __future__ import annotations
 
@@ -39,62 +39,102 @@ def context(seed: int, points: int = 3):  # type: ignore[no-untyped-def]
     return make_context(ROBOT, q, dt=0.05, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z)
 
 
+def _projector(M: np.ndarray) -> np.ndarray:
+    """An independent projector onto the null space of ``M`` (from the pseudo-inverse)."""
+    return np.eye(M.shape[1]) - np.linalg.pinv(M) @ M
+
+
 def test_posture_formula() -> None:
     ctx = context(0, points=1)
-    q_ref = np.array(ROBOT.home)
-    posture = Posture(1e-3, q_ref=q_ref, gain=0.25)
-    posture.check(ROBOT, CAMERA)
-    term = posture.compute(ctx)
     assert ctx.Z is not None
+    q_ref = np.clip(ROBOT.home + 0.1, ROBOT.q_min, ROBOT.q_max)
     w = 1e-3 * mean_diagonal(ctx.Z)
-    null = np.eye(N) - np.linalg.pinv(ctx.Z) @ ctx.Z  # an independent projector
-    np.testing.assert_allclose(term.P, w * null, atol=1e-12 * w)
-    np.testing.assert_allclose(term.r, -w * 0.25 * null @ (q_ref - ctx.q), atol=1e-12 * w)
-    # Default reference: the robot's home.
-    default = Posture(1e-3, gain=0.25)
+    g = 1.0 - np.exp(-2.0 * ctx.dt)  # rate 2 /s over dt = 50 ms
+    J = ROBOT.camera_jacobian(ctx.q)
+    for space, N in (("arm", _projector(J)), ("task", _projector(ctx.Z)), ("joint", np.eye(ROBOT.n))):
+        posture = Posture(1e-3, q_ref=q_ref, rate=2.0, space=space)
+        posture.check(ROBOT, CAMERA)
+        term = posture.compute(ctx)
+        np.testing.assert_allclose(term.P, np.full(N.shape[0], w))  # a ridge, as its diagonal
+        np.testing.assert_allclose(term.r, -w * g * N @ (q_ref - ctx.q), atol=1e-12 * w)
+        np.testing.assert_allclose(posture.reference_step(ctx), g * N @ (q_ref - ctx.q), atol=1e-15)
+    # Default reference: the robot's home; default space: the arm's self-motion.
+    default = Posture(1e-3, rate=2.0)
     default.check(ROBOT, CAMERA)
-    np.testing.assert_allclose(default.compute(ctx).r, term.r)
-    # The whole pull: a ridge, diagonal.
-    ridge = Posture(1e-3, q_ref=q_ref, gain=0.25, null_space=False)
-    ridge.check(ROBOT, CAMERA)
-    whole = ridge.compute(ctx)
-    np.testing.assert_allclose(whole.P, np.full(N, w))
-    np.testing.assert_allclose(whole.r, -w * 0.25 * (q_ref - ctx.q))
+    np.testing.assert_allclose(default.compute(ctx).r, -w * g * _projector(J) @ (ROBOT.home - ctx.q), atol=1e-12 * w)
+    # A period without Z (braking): the weight alone, and the task space falls back to the whole pull.
+    still = make_context(ROBOT, ctx.q, dt=0.05)
+    term = Posture(1e-3, q_ref=q_ref, rate=2.0, space="task").compute(still)
+    np.testing.assert_allclose(term.P, np.full(ROBOT.n, 1e-3))
+    np.testing.assert_allclose(term.r, -1e-3 * g * (q_ref - ctx.q))
 
 
 @pytest.mark.parametrize("points", [1, 2, 3])
-def test_the_posture_sees_nothing_the_task_sees(points: int) -> None:
+def test_the_postures_reference_moves_neither_camera_nor_image(points: int) -> None:
+    """In the arm's space the reference step is self-motion: the camera does not move (J r = 0), so
+    no pixel moves either; in the task's space no pixel moves (Z r = 0), though with fewer than three
+    points the camera may."""
     for seed in range(4):
         ctx = context(seed, points)
         assert ctx.Z is not None
-        posture = Posture(1e-3, gain=0.5)
-        term = posture.compute(ctx)
-        P = np.asarray(term.P)
-        scale = 1e-3 * mean_diagonal(ctx.Z)
-        np.testing.assert_allclose(P, P.T, atol=1e-12 * scale)
-        assert np.linalg.eigvalsh(P).min() >= -1e-12 * scale  # positive semi-definite
-        assert np.abs(P @ ctx.Z.T).max() <= 1e-9 * scale * np.abs(ctx.Z).max()  # zero on the rows of Z
-        assert np.abs(ctx.Z @ term.r).max() <= 1e-9 * scale * np.abs(ctx.Z).max()
-        # The posture's rank is the null space's dimension (these three points are a singular case).
-        rank_z = np.linalg.matrix_rank(ctx.Z, tol=1e-10 * np.linalg.norm(ctx.Z, 2))
-        assert rank_z >= min(2 * points, 5)
-        assert np.linalg.matrix_rank(P, tol=1e-9 * scale) == N - rank_z
+        J = ROBOT.camera_jacobian(ctx.q)
+        arm = Posture(1e-3, rate=5.0).reference_step(ctx)
+        task = Posture(1e-3, rate=5.0, space="task").reference_step(ctx)
+        whole = Posture(1e-3, rate=5.0, space="joint").reference_step(ctx)
+        size = np.linalg.norm(whole)
+        assert np.linalg.norm(arm) > 1e-3 * size  # a 7-joint arm has one self-motion
+        assert np.abs(J @ arm).max() <= 1e-12 * np.abs(J).max() * size
+        assert np.abs(ctx.Z @ arm).max() <= 1e-10 * np.abs(ctx.Z).max() * size
+        assert np.abs(ctx.Z @ task).max() <= 1e-10 * np.abs(ctx.Z).max() * size
+        # The arm's space lies inside the task's: projecting the task's reference keeps the arm's.
+        B = null_space_basis(J)
+        np.testing.assert_allclose(B @ (B.T @ task), arm, atol=1e-12 * size)
+        if points < 3:
+            assert np.abs(J @ task).max() > 1e-6 * np.abs(J).max() * size  # moves the camera
 
 
 def test_posture_arguments() -> None:
     with pytest.raises(RangeError, match="weight"):
         Posture(0.0)
-    with pytest.raises(RangeError, match="gain"):
-        Posture(1e-3, gain=1.5)
+    for rate in (0.0, -1.0):
+        with pytest.raises(RangeError, match=r"rate: expected a rate > 0 1/s"):
+            Posture(1e-3, rate=rate)
+    with pytest.raises(NonFiniteError, match="rate"):
+        Posture(1e-3, rate=float("nan"))
+    for space in ("camera", "", None, 1):
+        with pytest.raises(RangeError, match=r"space: expected one of \('arm', 'task', 'joint'\)"):
+            Posture(space=space)  # type: ignore[arg-type]
     with pytest.raises(JointLimitError, match="q_ref"):
         Posture(1e-3, q_ref=ROBOT.q_max + 1.0).check(ROBOT, CAMERA)
+
+
+def test_a_posture_without_a_pull_leaves_the_image_step() -> None:
+    """Review finding: the former ``P = w N`` (weight 1e-4) weighed the null-space motion against
+    the task where the box binds, and moved the image step by up to 8e-4 px on these problems with
+    no pull at all; along a run such differences grew (24 runs of the sweep changed by 0.1 px or
+    more at gain 1e-5, up to 6 px). The ridge toward a reference step of 0, at the default weight,
+    keeps the image step to 1e-6 px (what it may change is a direction the image does not see)."""
+    binding = 0
+    for seed in range(12):
+        ctx = context(seed, points=1)
+        assert ctx.Z is not None
+        tight = make_context(ROBOT, ctx.q, dt=0.002, camera=CAMERA, pixels=ctx.pixels, depths=ctx.depths, Z=ctx.Z)
+        bounds, _, _ = bounds_from_limits((PositionLimit(), VelocityLimit()), tight)
+        dU = np.random.default_rng(seed).uniform(-60.0, 60.0, size=2)
+        plain = QP("daqp").solve(ctx.Z, dU, bounds)
+        term = Posture(rate=1e-12).compute(tight)
+        still = QP("daqp").solve(ctx.Z, dU, bounds, terms=[term])
+        assert bounds.contains(still.dq, tol=0.0)
+        assert np.abs(ctx.Z @ (still.dq - plain.dq)).max() < 1e-6  # px
+        binding += plain.active_bounds > 0
+    assert binding >= 8
 
 
 @pytest.mark.parametrize("backend", ["daqp", "proxqp", "osqp"])
 @pytest.mark.parametrize("points", [1, 3])
 def test_posture_optimum_matches_bvls(backend: str, points: int) -> None:
     solver = QP(backend, regularization=1e-9)
-    posture = Posture(1e-3, gain=0.5)
+    posture = Posture(1e-3, rate=10.0)
     posture.check(ROBOT, CAMERA)
     for seed in range(8):
         ctx = context(seed, points)
@@ -130,7 +170,7 @@ def test_posture_with_every_limit_and_field_of_view_rows_matches_quadprog(backen
     quadprog's own answer lies 2.7e-8 of the objective above the QP's and 3e-4 rad away from it
     (seed 0, hard rows)."""
     solver = QP(backend, regularization=1e-9)
-    posture = Posture(0.1, gain=0.5)  # strong enough to move the answer (up to 0.04 rad here)
+    posture = Posture(0.1, rate=10.0, space="task")  # strong enough to move the answer
     posture.check(ROBOT, CAMERA)
     fov = FieldOfView(margin=10.0, soft=soft, weight=10.0)
     limits = (VelocityLimit(), PositionLimit(braking=True), AccelerationLimit(), JointDamper(), fov)
@@ -178,29 +218,33 @@ def test_posture_with_every_limit_and_field_of_view_rows_matches_quadprog(backen
     assert binding >= 5
 
 
-def test_posture_moves_the_null_space_and_hardly_the_image() -> None:
-    """With one point (a 5-D null space) the posture pulls toward q_ref; the image step barely changes."""
+def test_posture_moves_the_self_motion_and_not_the_image() -> None:
+    """The posture's step: along the arm's self-motion it is the reference's (the task does not see
+    it), the camera's twist and the image step are unchanged; in the task's space with one point
+    the step's whole null-space part is the reference's; a heavy whole pull trades image error."""
     ctx = context(4, points=1)
     assert ctx.Z is not None
     loose = bounds_from_limits((PositionLimit(),), ctx)[0]
     dU = np.array([10.0, -5.0])
-    posture = Posture(1e-4, gain=1.0, q_ref=np.clip(ctx.q + 0.05, ROBOT.q_min, ROBOT.q_max))
-    posture.check(ROBOT, CAMERA)
+    q_ref = np.clip(ctx.q + 0.05, ROBOT.q_min, ROBOT.q_max)
+    J = ROBOT.camera_jacobian(ctx.q)
     plain = QP("daqp").solve(ctx.Z, dU, loose)
-    pulled = QP("daqp").solve(ctx.Z, dU, loose, terms=[posture.compute(ctx)])
-    assert posture.q_ref is not None
-    goal = posture.q_ref - ctx.q
-    # In the task's null space the posture decides: the step's null-space part is the goal's.
-    null = np.eye(N) - np.linalg.pinv(ctx.Z) @ ctx.Z
-    assert np.linalg.norm(null @ (pulled.dq - goal)) < 0.05 * np.linalg.norm(null @ goal)
-    assert np.linalg.norm(null @ plain.dq) < 1e-6  # the least-norm step has none
-    image_change = ctx.Z @ (pulled.dq - plain.dq)
-    assert np.abs(image_change).max() < 1e-6  # px: the pull has no part the image model sees
-    # The whole pull (a ridge) moves the image step too, if only a little.
-    ridge = Posture(1e-4, gain=1.0, q_ref=posture.q_ref, null_space=False)
-    ridge.check(ROBOT, CAMERA)
-    damped = QP("daqp").solve(ctx.Z, dU, loose, terms=[ridge.compute(ctx)])
-    assert 1e-6 < np.abs(ctx.Z @ (damped.dq - plain.dq)).max() < 1e-2
+    for space, N in (("arm", _projector(J)), ("task", _projector(ctx.Z))):
+        posture = Posture(q_ref=q_ref, rate=100.0, space=space)  # g = 0.993 of the way at 50 ms
+        posture.check(ROBOT, CAMERA)
+        pulled = QP("daqp").solve(ctx.Z, dU, loose, terms=[posture.compute(ctx)])
+        goal = posture.reference_step(ctx)
+        assert np.linalg.norm(goal) > 1e-3
+        # All of it, but for the QP's own ridge: w / (w + ρ) = 1e-9 / (1e-9 + 1e-13) of the reference.
+        np.testing.assert_allclose(N @ pulled.dq, goal, atol=2e-4 * np.linalg.norm(goal))
+        assert np.abs(ctx.Z @ (pulled.dq - plain.dq)).max() < 1e-6  # px: the image step is the same
+        if space == "arm":
+            np.testing.assert_allclose(J @ pulled.dq, J @ plain.dq, atol=1e-9)  # the camera's too
+    assert np.linalg.norm(_projector(ctx.Z) @ plain.dq) < 1e-6  # the least-norm step has none
+    heavy = Posture(1e-2, q_ref=q_ref, rate=100.0, space="joint")
+    heavy.check(ROBOT, CAMERA)
+    damped = QP("daqp").solve(ctx.Z, dU, loose, terms=[heavy.compute(ctx)])
+    assert 1e-6 < np.abs(ctx.Z @ (damped.dq - plain.dq)).max() < 1.0
 
 
 @given(
@@ -232,20 +276,20 @@ def test_the_null_space_basis_refuses_bad_input(Z: np.ndarray, error: type) -> N
 @given(
     seed=st.integers(0, 2**32 - 1),
     points=st.sampled_from([1, 2, 3]),
-    weight=st.floats(1e-9, 1.0),
-    gain=st.floats(1e-4, 1.0),
-    null_space=st.booleans(),
+    weight=st.floats(1e-12, 1.0),
+    rate=st.floats(1e-6, 1e6),
+    space=st.sampled_from(["arm", "task", "joint"]),
     backend=st.sampled_from(["daqp", "proxqp", "osqp"]),
 )
 @settings(max_examples=40, deadline=None)
 def test_a_step_with_the_posture_is_finite_and_inside_its_bounds(
-    seed: int, points: int, weight: float, gain: float, null_space: bool, backend: str
+    seed: int, points: int, weight: float, rate: float, space: str, backend: str
 ) -> None:
     ctx = context(seed % 1000, points)
     assert ctx.Z is not None
     bounds, _, _ = bounds_from_limits((PositionLimit(), VelocityLimit()), ctx)
     dU = np.random.default_rng(seed).uniform(-300.0, 300.0, size=ctx.Z.shape[0])
-    term = Posture(weight, gain=gain, null_space=null_space).compute(ctx)
+    term = Posture(weight, rate=rate, space=space).compute(ctx)
     step = QP(backend).solve(ctx.Z, dU, bounds, terms=[term])
     assert np.isfinite(step.dq).all()
     assert bounds.contains(step.dq, tol=0.0)
@@ -269,7 +313,7 @@ def test_a_posture_shared_by_two_servos_pulls_each_toward_its_own_robots_home() 
 
     first, second = pa10(), pa10()
     second.home = ROBOT.home + 0.05
-    shared = Posture(1e-3, gain=0.5)
+    shared = Posture(1e-3, rate=10.0)
     ctx_first = context(0)
     ctx_second = make_context(
         second, ctx_first.q, dt=0.05, camera=CAMERA, pixels=ctx_first.pixels, depths=ctx_first.depths, Z=ctx_first.Z
@@ -282,24 +326,17 @@ def test_a_posture_shared_by_two_servos_pulls_each_toward_its_own_robots_home() 
     ImageServo(first, CAMERA, QP("daqp"), target=target, terms=(shared,))
     ImageServo(second, CAMERA, QP("daqp"), target=target, terms=(shared,))
     for ctx, robot in ((ctx_first, first), (ctx_second, second), (ctx_first, first)):
-        own = Posture(1e-3, gain=0.5)
+        own = Posture(1e-3, rate=10.0)
         own.check(robot, CAMERA)
         np.testing.assert_array_equal(shared.compute(ctx).r, own.compute(ctx).r)
     first.home = ROBOT.home - 0.03  # a new home is the new default reference
-    own = Posture(1e-3, gain=0.5)
+    own = Posture(1e-3, rate=10.0)
     own.check(first, CAMERA)
     np.testing.assert_array_equal(shared.compute(ctx_first).r, own.compute(ctx_first).r)
 
 
-@pytest.mark.parametrize(("setting", "value"), [("weight", -1.0), ("gain", 5.0), ("null_space", "no")])
+@pytest.mark.parametrize(("setting", "value"), [("weight", -1.0), ("rate", 5.0), ("space", "task")])
 def test_the_postures_settings_are_fixed_once_built(setting: str, value: object) -> None:
     posture = Posture(1e-3)
     with pytest.raises(AttributeError, match=f"{setting}: fixed when the Posture is built"):
         setattr(posture, setting, value)
-
-
-@pytest.mark.parametrize("value", ["yes", 0, None])
-def test_posture_null_space_is_a_bool(value: object) -> None:
-    """A wrong type, as every switch's: ShapeError (it was RangeError here alone)."""
-    with pytest.raises(ShapeError, match="null_space: expected True or False"):
-        Posture(null_space=value)  # type: ignore[arg-type]
