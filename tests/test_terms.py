@@ -340,3 +340,23 @@ def test_the_postures_settings_are_fixed_once_built(setting: str, value: object)
     posture = Posture(1e-3)
     with pytest.raises(AttributeError, match=f"{setting}: fixed when the Posture is built"):
         setattr(posture, setting, value)
+
+
+def test_the_arm_posture_of_a_robot_without_redundancy_is_a_ridge_toward_no_motion() -> None:
+    """A free camera (six joints, J = I) has no self-motion: the arm's space is empty, the reference
+    step 0, and the term only the ridge (its weight alone without Z); the task's space pulls."""
+    from qpservo import free_camera
+
+    camera_robot = free_camera()
+    q = camera_robot.home.copy()
+    q[:3] += (0.02, -0.01, 0.03)
+    ctx = make_context(camera_robot, q, dt=0.05)
+    arm = Posture(1e-3, rate=5.0)
+    term = arm.compute(ctx)
+    np.testing.assert_array_equal(arm.reference_step(ctx), np.zeros(6))
+    np.testing.assert_allclose(term.P, np.full(6, 1e-3))
+    np.testing.assert_array_equal(term.r, np.zeros(6))
+    whole = Posture(1e-3, rate=5.0, space="joint").reference_step(ctx)
+    g = 1.0 - np.exp(-5.0 * 0.05)
+    np.testing.assert_allclose(whole, g * camera_robot.difference(q, camera_robot.home), atol=1e-15)
+    assert np.linalg.norm(whole) > 5e-3  # g = 0.22 of the 0.037 m back to home
