@@ -98,8 +98,8 @@ class Term(FixedSettings):
         raise NotImplementedError
 
 
-#: The spaces a `Posture` pulls in (see its ``space``).
 POSTURE_SPACES = ("arm", "task", "joint")
+"""The spaces a `Posture` pulls in (its ``space``): the arm's self-motion, the null space of ``Z``, all joints."""
 
 
 class Posture(Term):
