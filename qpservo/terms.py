@@ -119,17 +119,26 @@ class Posture(Term):
     - ``space="joint"``: no projection, the whole pull.
 
     The weight is a priority, not a strength. At the default 1e-9 the term decides what the task
-    leaves free and trades no image error for it (it is 1e4 × the QP's own regularisation, so it,
-    not the minimum norm, chooses the free directions); the pull's strength is ``rate``. A larger
-    weight lets the posture trade image error for its pull on the periods where the box binds (at
-    1e-6, 52 of the sweep's 216 runs change by 0.1 px or more). With no pull (``rate`` → 0) the
-    term changes nothing: the reference step is 0, as the least-norm step's is.
+    leaves free (it is 1e4 × the QP's own regularisation, so it, not the minimum norm, chooses the
+    free directions; the pull realised is ``w / (w + ρ)`` of the reference, 0.9999) and trades
+    almost no image error for it: being a ridge, it shrinks the step along a direction of ``Z``
+    with singular value σ by the factor ``σ² / (σ² + w)``, a relative 1e-9 for a direction as
+    strong as the average and more only where ``Z`` is nearly singular (6.6e-3 px of a 60 px step on
+    a nearly singular three-point task). The pull's strength is ``rate``. A larger weight lets the
+    posture trade image error for its pull on the periods where the box binds (at 1e-6, 52 of the
+    sweep's 216 runs change by 0.1 px or more). With no pull (``rate`` → 0) the reference step is 0,
+    as the least-norm step's is, and the term leaves the step as it was but for that shrink (a
+    projector ``w N`` as the weight instead would prefer the least motion in ``N``, another step
+    where the box binds: 3 runs of the sweep changed by 0.1 px or more with no pull at all).
+
+    The arm's space comes from the robot model's camera Jacobian at ``q``: a servo stepped with
+    its own ``jacobian=`` gets the self-motion of the model, not of that Jacobian.
 
     What it costs in tracking (the defaults; the 216 runs of the default comparison sweep, qp-daqp,
     against no term: ``python -m benchmarks.posture``): the largest error after step 0 changes by
     under 0.001 px in the median run, by 0.1 px or more in 2 runs, by up to 0.28 px (fast, 3 points,
-    ΔT = 20 ms); no limit is broken and no step lost. Within a period the image step is unchanged;
-    what changes is the path: the arm's configuration differs, and with it the later ``Z`` and the
+    ΔT = 20 ms); no limit is broken and no step lost. Within a period the image step is the same but
+    for the shrink above; what changes is the path: the arm's configuration differs, and with it the later ``Z`` and the
     periods where the box binds (that run moves by 0.4 px at some step when its start moves by
     1e-5 rad). With ``space="task"`` or ``"joint"`` 22 runs change by 0.1 px or more, by up to
     0.99 px (fast, 1 point, 5 ms): with one point the pull moves the camera along the point's ray.

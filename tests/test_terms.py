@@ -58,10 +58,16 @@ def test_posture_formula() -> None:
         np.testing.assert_allclose(term.P, np.full(N.shape[0], w))  # a ridge, as its diagonal
         np.testing.assert_allclose(term.r, -w * g * N @ (q_ref - ctx.q), atol=1e-12 * w)
         np.testing.assert_allclose(posture.reference_step(ctx), g * N @ (q_ref - ctx.q), atol=1e-15)
-    # Default reference: the robot's home; default space: the arm's self-motion.
+    # Default reference: the robot's home; default space: the arm's self-motion; default rate 1 /s.
     default = Posture(1e-3, rate=2.0)
     default.check(ROBOT, CAMERA)
     np.testing.assert_allclose(default.compute(ctx).r, -w * g * _projector(J) @ (ROBOT.home - ctx.q), atol=1e-12 * w)
+    np.testing.assert_allclose(
+        Posture().reference_step(ctx), (1.0 - np.exp(-ctx.dt)) * _projector(J) @ (ROBOT.home - ctx.q), atol=1e-15
+    )
+    # The fraction is of the control period ΔT, not of the time left for motion ΔT − τ.
+    late = make_context(ROBOT, ctx.q, dt=0.05, tau=0.03, camera=CAMERA, pixels=ctx.pixels, depths=ctx.depths, Z=ctx.Z)
+    np.testing.assert_allclose(Posture(rate=2.0, space="joint").reference_step(late), g * (ROBOT.home - ctx.q))
     # A period without Z (braking): the weight alone, and the task space falls back to the whole pull.
     still = make_context(ROBOT, ctx.q, dt=0.05)
     term = Posture(1e-3, q_ref=q_ref, rate=2.0, space="task").compute(still)
@@ -344,12 +350,13 @@ def test_the_postures_settings_are_fixed_once_built(setting: str, value: object)
 
 def test_the_arm_posture_of_a_robot_without_redundancy_is_a_ridge_toward_no_motion() -> None:
     """A free camera (six joints, J = I) has no self-motion: the arm's space is empty, the reference
-    step 0, and the term only the ridge (its weight alone without Z); the task's space pulls."""
+    step 0, and the term only the ridge (its weight alone without Z); the joint space pulls home, on
+    the pose's group (nq = 7, a quaternion; n = 6)."""
     from qpservo import free_camera
 
     camera_robot = free_camera()
-    q = camera_robot.home.copy()
-    q[:3] += (0.02, -0.01, 0.03)
+    turn = np.array([0.05, -0.12, 0.3])  # a rotation vector [rad] and a translation [m] from home
+    q = camera_robot.integrate(camera_robot.home, np.concatenate(([0.02, -0.01, 0.03], turn)))
     ctx = make_context(camera_robot, q, dt=0.05)
     arm = Posture(1e-3, rate=5.0)
     term = arm.compute(ctx)
@@ -359,4 +366,5 @@ def test_the_arm_posture_of_a_robot_without_redundancy_is_a_ridge_toward_no_moti
     whole = Posture(1e-3, rate=5.0, space="joint").reference_step(ctx)
     g = 1.0 - np.exp(-5.0 * 0.05)
     np.testing.assert_allclose(whole, g * camera_robot.difference(q, camera_robot.home), atol=1e-15)
-    assert np.linalg.norm(whole) > 5e-3  # g = 0.22 of the 0.037 m back to home
+    np.testing.assert_allclose(camera_robot.integrate(q, whole / g), camera_robot.home, atol=1e-12)
+    assert np.linalg.norm(whole[3:]) > 0.05  # g = 0.22 of a 0.34 rad turn back
