@@ -368,3 +368,45 @@ def test_the_arm_posture_of_a_robot_without_redundancy_is_a_ridge_toward_no_moti
     np.testing.assert_allclose(whole, g * camera_robot.difference(q, camera_robot.home), atol=1e-15)
     np.testing.assert_allclose(camera_robot.integrate(q, whole / g), camera_robot.home, atol=1e-12)
     assert np.linalg.norm(whole[3:]) > 0.05  # g = 0.22 of a 0.34 rad turn back
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    rate=st.floats(1e-300, 1e300),
+    dt=st.floats(1e-9, 1e3),
+    space=st.sampled_from(["arm", "task", "joint"]),
+    edge=st.sampled_from(["inside", "lower", "upper"]),
+)
+@settings(max_examples=80, deadline=None)
+def test_the_reference_step_is_finite_and_no_longer_than_the_way_home(
+    seed: int, rate: float, dt: float, space: str, edge: str
+) -> None:
+    """Any rate, any period, any configuration within the limits (on them too): the reference step is
+    finite, no longer than the whole way to q_ref, and in the arm's space unseen by the camera; a
+    servo step with it is finite and inside its box."""
+    from qpservo import ImageServo
+
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(ROBOT.q_min, ROBOT.q_max)
+    if edge != "inside":
+        joints = rng.random(N) < 0.5
+        q[joints] = (ROBOT.q_min if edge == "lower" else ROBOT.q_max)[joints]
+    T = ROBOT.camera_pose(q)
+    pts = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5], [0.0, 0.1, 0.5]]) + rng.normal(scale=0.01, size=(3, 3))
+    task = image_task(ROBOT, CAMERA, q, pts @ T[:3, :3].T + T[:3, 3], depth=0.5)
+    ctx = make_context(ROBOT, q, dt=dt, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z)
+    posture = Posture(rate=rate, space=space)
+    ref = posture.reference_step(ctx)
+    whole = ROBOT.difference(q, ROBOT.home)
+    assert np.isfinite(ref).all()
+    assert np.linalg.norm(ref) <= np.linalg.norm(whole) * (1.0 + 1e-12)
+    if space == "arm":
+        J = ROBOT.camera_jacobian(q)
+        assert np.abs(J @ ref).max() <= 1e-9 * np.abs(J).max() * max(np.linalg.norm(whole), 1e-300)
+    if space == "task":
+        assert np.abs(task.Z @ ref).max() <= 1e-9 * np.abs(task.Z).max() * max(np.linalg.norm(whole), 1e-300)
+    target = task.pixels + rng.uniform(-50.0, 50.0, size=(3, 2))
+    servo = ImageServo(ROBOT, CAMERA, QP("daqp"), target=target, terms=(posture,))
+    out = servo.step(q, task.pixels, dt=max(dt, 1e-3))
+    assert np.isfinite(out.step.dq).all()
+    assert out.bounds.contains(out.step.dq, tol=0.0)
