@@ -522,7 +522,7 @@ class ImageServo:
                     f"or gain {self._gain} are too large or too small"
                 )
             uv, z, target, ff, Z, dU = self._subset(keep, uv, z, ff, J)
-        ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self._camera, target, ff)
+        ctx = _context(qa, vp, dt, tau, uv, z, Z, robot, self._camera, target, ff, J)
         return self._solve_period(ctx, Z, dU, span, t0, deadline)
 
     def brake(

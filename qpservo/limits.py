@@ -98,6 +98,9 @@ class StepContext:
         ``(N, 2)`` target pixels [px], or None.
     feedforward
         ``(N, 2)`` predicted pixel motion of the target over the period [px], or None.
+    jacobian
+        ``(6, n)`` camera Jacobian at ``q`` the period's ``Z`` was formed with [m/rad, rad/rad]
+        (the robot model's, or the one given to `qpservo.ImageServo.step`), or None.
     """
 
     q: FloatArray
@@ -111,6 +114,7 @@ class StepContext:
     camera: Any
     target: FloatArray | None
     feedforward: FloatArray | None = None
+    jacobian: FloatArray | None = None
 
     @property
     def span(self) -> float:
@@ -131,6 +135,7 @@ class StepContext:
         camera: Any,
         target: FloatArray | None,
         feedforward: FloatArray | None,
+        jacobian: FloatArray | None = None,
     ) -> StepContext:
         """A context from values the caller guarantees, built without the dataclass machinery.
 
@@ -162,6 +167,8 @@ class StepContext:
             ``(N, 2)`` target pixels [px], or None.
         feedforward
             ``(N, 2)`` predicted pixel motion of the target over the period [px], or None.
+        jacobian
+            ``(6, n)`` camera Jacobian at ``q`` [m/rad, rad/rad], or None.
 
         Returns
         -------
@@ -184,6 +191,7 @@ class StepContext:
                 "camera": camera,
                 "target": target,
                 "feedforward": feedforward,
+                "jacobian": jacobian,
             },
         )
         return ctx
@@ -206,6 +214,7 @@ def make_context(
     Z: ArrayLike | None = None,
     target: ArrayLike | None = None,
     feedforward: ArrayLike | None = None,
+    jacobian: ArrayLike | None = None,
 ) -> StepContext:
     """A checked `StepContext`, for calling limits and terms outside a servo (tests, your own loop).
 
@@ -231,6 +240,9 @@ def make_context(
         ``(N, 2)`` target pixels [px], or None.
     feedforward
         ``(N, 2)`` predicted pixel motion of the target over the period [px], or None.
+    jacobian
+        ``(6, n)`` camera Jacobian at ``q`` [m/rad, rad/rad], or None (a term that needs one then
+        takes the robot model's).
 
     Returns
     -------
@@ -253,7 +265,8 @@ def make_context(
     Za = None if Z is None else as_float_array(Z, "Z", (None if npts is None else 2 * npts, n), units="[px/rad]").copy()
     tg = None if target is None else as_float_array(target, "target", (npts, 2), units="[px]").copy()
     ff = None if feedforward is None else as_float_array(feedforward, "feedforward", (npts, 2), units="[px]").copy()
-    return StepContext(qa, vp, float(dt), float(tau), uv, z, Za, robot, camera, tg, ff)
+    Ja = None if jacobian is None else as_float_array(jacobian, "jacobian", (6, n), units="[m/rad, rad/rad]").copy()
+    return StepContext(qa, vp, float(dt), float(tau), uv, z, Za, robot, camera, tg, ff, Ja)
 
 
 class Constraint(NamedTuple):

@@ -131,8 +131,9 @@ class Posture(Term):
     projector ``w N`` as the weight instead would prefer the least motion in ``N``, another step
     where the box binds: 3 runs of the sweep changed by 0.1 px or more with no pull at all).
 
-    The arm's space comes from the robot model's camera Jacobian at ``q``: a servo stepped with
-    its own ``jacobian=`` gets the self-motion of the model, not of that Jacobian.
+    The arm's space is the null space of the period's camera Jacobian, the one the servo formed ``Z``
+    with (``StepContext.jacobian``: the robot model's, or the one given to
+    `qpservo.ImageServo.step`); a context without one takes the model's at ``q``.
 
     What it costs in tracking (the defaults; the 216 runs of the default comparison sweep, qp-daqp,
     against no term: ``python -m benchmarks.posture``): the largest error after step 0 changes by
@@ -204,7 +205,8 @@ class Posture(Term):
         Parameters
         ----------
         context
-            The period's context (uses ``q``, ``dt``, the robot, and ``Z`` with ``space="task"``).
+            The period's context (uses ``q``, ``dt``, the robot, its camera Jacobian with
+            ``space="arm"`` and ``Z`` with ``space="task"``).
 
         Returns
         -------
@@ -223,7 +225,8 @@ class Posture(Term):
         if self.space == "joint":
             return error
         if self.space == "arm":
-            B = null_space_basis(robot.camera_jacobian(context.q))
+            J = context.jacobian
+            B = null_space_basis(robot.camera_jacobian(context.q) if J is None else J)
         elif context.Z is not None:
             B = null_space_basis(context.Z)
         else:

@@ -410,3 +410,26 @@ def test_the_reference_step_is_finite_and_no_longer_than_the_way_home(
     out = servo.step(q, task.pixels, dt=max(dt, 1e-3))
     assert np.isfinite(out.step.dq).all()
     assert out.bounds.contains(out.step.dq, tol=0.0)
+
+
+def test_the_arm_space_is_the_null_space_of_the_periods_own_jacobian() -> None:
+    """A servo stepped with its own camera Jacobian (a calibrated one, a driver's) forms Z with it:
+    the posture's self-motion is that Jacobian's, carried in the context, not the model's."""
+    from qpservo import ImageServo
+
+    ctx = context(3)
+    assert ctx.Z is not None and ctx.pixels is not None
+    other = ROBOT.camera_jacobian(np.clip(ctx.q + 0.2, ROBOT.q_min, ROBOT.q_max))  # not the model's at q
+    given = make_context(
+        ROBOT, ctx.q, dt=0.05, camera=CAMERA, pixels=ctx.pixels, depths=ctx.depths, Z=ctx.Z, jacobian=other
+    )
+    ref = Posture(rate=5.0).reference_step(given)
+    model = Posture(rate=5.0).reference_step(ctx)
+    assert np.abs(other @ ref).max() <= 1e-12 * np.linalg.norm(ref) * np.abs(other).max()
+    assert np.abs(other @ model).max() > 1e-3 * np.linalg.norm(model) * np.abs(other).max()
+    servo = ImageServo(ROBOT, CAMERA, QP("daqp"), target=ctx.pixels + 5.0, terms=(Posture(rate=5.0),))
+    out = servo.step(ctx.q, ctx.pixels, dt=0.05, jacobian=other)
+    assert out.context.jacobian is not None
+    np.testing.assert_array_equal(out.context.jacobian, other)
+    with pytest.raises(ShapeError, match="jacobian"):
+        make_context(ROBOT, ctx.q, dt=0.05, jacobian=np.zeros((5, N)))
