@@ -10,6 +10,8 @@ Example::
 
     python -m benchmarks.posture                          # qp-daqp, Posture() (the arm's self-motion), 216 runs
     python -m benchmarks.posture --space task --rate 0.3  # in the null space of Z, a slower pull
+    python -m benchmarks.posture --controllers qp-daqp-acc --sequences medium,fast --dt 0.05,0.02,0.01
+                                                          # the 12 acceleration runs, their limits
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ KEYS = (
     "lost_steps",
     "velocity_violations",
     "position_violations",
+    "acceleration_violations",
 )
 
 
@@ -129,9 +132,7 @@ def summarize(records: Sequence[dict[str, Any]], *, threshold: float = 0.1) -> l
                 "median_rms": float(np.median(drms)),
                 "over": int(((dmax >= threshold) | (drms >= threshold)).sum()),
                 "lost_changed": sum(r["posture"]["lost_steps"] != r["plain"]["lost_steps"] for r in rs),
-                "violations_changed": sum(
-                    r["posture"][k] != r["plain"][k] for r in rs for k in ("velocity_violations", "position_violations")
-                ),
+                "violations_changed": sum(r["posture"][k] != r["plain"][k] for r in rs for k in KEYS[3:]),
             }
         )
     return rows
@@ -167,8 +168,14 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__.split("\n\n")[0] if __doc__ else None,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    qp = [n for n in controller_names("velocity") if n.startswith("qp-")]
-    p.add_argument("--controllers", type=csv_list(str, qp), default=("qp-daqp",), help="comma list (default qp-daqp)")
+    qp = [n for n in controller_names() if n.startswith(("qp-", "mpc-"))]
+    p.add_argument(
+        "--controllers",
+        type=csv_list(str, qp),
+        default=("qp-daqp",),
+        help="comma list of QP and predictive controllers (default qp-daqp; the -acc ones run with the "
+        "acceleration limits)",
+    )
     p.add_argument("--weight", type=_positive, default=1e-9, help="Posture weight, the priority (default 1e-9)")
     p.add_argument("--rate", type=_positive, default=1.0, help="Posture rate [1/s] (default 1)")
     p.add_argument("--space", choices=POSTURE_SPACES, default="arm", help="where the pull acts (default arm)")

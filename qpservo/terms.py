@@ -143,6 +143,10 @@ class Posture(Term):
     periods where the box binds (that run moves by 0.4 px at some step when its start moves by
     1e-5 rad). With ``space="task"`` or ``"joint"`` 22 runs change by 0.1 px or more, by up to
     0.99 px (fast, 1 point, 5 ms): with one point the pull moves the camera along the point's ray.
+    With the acceleration limits the self-motion takes part of the acceleration box: on the 12
+    acceleration runs (``--controllers qp-daqp-acc,mpc-daqp-acc --sequences medium,fast --dt
+    0.05,0.02,0.01``) 2 and 3 runs change by 0.1 px or more, by up to 0.59 px (``qp-daqp-acc``,
+    medium, 3 points, 20 ms).
 
     Parameters
     ----------

@@ -95,6 +95,10 @@ def test_posture_benchmark_compares_the_same_runs_with_and_without_the_term(caps
     assert rows[0]["runs"] == 1 and rows[0]["over"] == 0 and rows[0]["violations_changed"] == 0
     assert posture.main(["--sequences", "slow", "--points", "1", "--dt", "0.5,1.0"]) == 0
     assert "| qp-daqp | 2 |" in capsys.readouterr().out
+    # The acceleration family runs with its own limits; its acceleration violations are compared too.
+    assert posture.main(["--controllers", "qp-daqp-acc", "--sequences", "slow", "--points", "1", "--dt", "0.5"]) == 0
+    assert "| qp-daqp-acc | 1 |" in capsys.readouterr().out
+    assert "acceleration_violations" in posture.KEYS
 
 
 def test_posture_benchmark_rejects_bad_flags() -> None:
