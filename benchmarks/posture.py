@@ -4,7 +4,8 @@ Each run of the comparison's default sweep (3 sequences × 1 and 3 points × 36 
 depth 0.5 m) is simulated twice per controller: with the controller's own terms, and with a
 `Posture` added. The table gives, per controller, how much the largest and the RMS pixel error after
 step 0 change (median, 90th percentile, largest, and in how many runs by ``--threshold`` or more), and
-in how many runs the lost steps or the limit violations change.
+in how many runs the lost steps or the violations of the controller's own limits change (velocity and
+position; acceleration too for the acceleration family).
 
 Example::
 
@@ -71,7 +72,8 @@ def posture_run(run: PostureRun) -> dict[str, Any]:
     Returns
     -------
     record : dict
-        The run's fields, ``"plain"`` and ``"posture"`` (each the `KEYS` of `Trace.summary`), and
+        The run's fields, ``"plain"`` and ``"posture"`` (each the `KEYS` of `Trace.summary`, but
+        ``acceleration_violations`` only for the acceleration family), and
         ``"moved"``: how far the posture moved the last configuration [rad] (the largest joint change).
     """
     from qpservo.sim import simulate
@@ -92,7 +94,10 @@ def posture_run(run: PostureRun) -> dict[str, Any]:
         options["terms"] = tuple(options.get("terms", ())) + extra
         trace = simulate(robot, camera, run.sequence, run.points, solver=controller.solver(), dt=run.dt, **options)
         summary = trace.summary()
-        out[label] = {k: summary[k] for k in KEYS}
+        # The violations of the limits the controller enforces: a velocity-family run's acceleration
+        # count is of limits it was never given.
+        keys = KEYS if controller.family == "acceleration" else KEYS[:-1]
+        out[label] = {k: summary[k] for k in keys}
         last[label] = trace.q[-1]
     out["moved"] = float(np.abs(last["posture"] - last["plain"]).max())
     return out
@@ -132,7 +137,7 @@ def summarize(records: Sequence[dict[str, Any]], *, threshold: float = 0.1) -> l
                 "median_rms": float(np.median(drms)),
                 "over": int(((dmax >= threshold) | (drms >= threshold)).sum()),
                 "lost_changed": sum(r["posture"]["lost_steps"] != r["plain"]["lost_steps"] for r in rs),
-                "violations_changed": sum(r["posture"][k] != r["plain"][k] for r in rs for k in KEYS[3:]),
+                "violations_changed": sum(r["posture"].get(k) != r["plain"].get(k) for r in rs for k in KEYS[3:]),
             }
         )
     return rows

@@ -89,7 +89,8 @@ def test_posture_benchmark_compares_the_same_runs_with_and_without_the_term(caps
     record = posture.posture_run(run)
     robot, camera = pa10_models()
     plain = simulate(robot, camera, "slow", 1, solver=get_controller("qp-daqp").solver(), dt=0.05).summary()
-    assert record["plain"] == {k: plain[k] for k in posture.KEYS}  # the baseline is the plain run
+    # The baseline is the plain run; a velocity-family run is not judged on acceleration limits.
+    assert record["plain"] == {k: plain[k] for k in posture.KEYS if k != "acceleration_violations"}
     assert record["moved"] > 1e-4  # the posture did move the arm: the comparison is not vacuous
     rows = posture.summarize([record], threshold=1e9)
     assert rows[0]["runs"] == 1 and rows[0]["over"] == 0 and rows[0]["violations_changed"] == 0
