@@ -119,17 +119,25 @@ class Posture(Term):
     - ``space="joint"``: no projection, the whole pull.
 
     The weight is a priority, not a strength. At the default 1e-9 the term decides what the task
-    leaves free (it is 1e4 × the QP's own regularisation, so it, not the minimum norm, chooses the
-    free directions; the pull realised is ``w / (w + ρ)`` of the reference, 0.9999) and trades
-    almost no image error for it: being a ridge, it shrinks the step along a direction of ``Z``
-    with singular value σ by the factor ``σ² / (σ² + w)``, a relative 1e-9 for a direction as
-    strong as the average and more only where ``Z`` is nearly singular (6.6e-3 px of a 60 px step on
-    a nearly singular three-point task). The pull's strength is ``rate``. A larger weight lets the
-    posture trade image error for its pull on the periods where the box binds (at 1e-6, 52 of the
-    sweep's 216 runs change by 0.1 px or more). With no pull (``rate`` → 0) the reference step is 0,
-    as the least-norm step's is, and the term leaves the step as it was but for that shrink (a
-    projector ``w N`` as the weight instead would prefer the least motion in ``N``, another step
-    where the box binds: 3 runs of the sweep changed by 0.1 px or more with no pull at all).
+    leaves free in a `qpservo.solvers.QP` step (it is 1e4 × that QP's own regularisation, so it, not
+    the minimum norm, chooses the free directions; the pull realised is ``w / (w + ρ)`` of the
+    reference, 0.9999) and trades almost no image error for it: being a ridge, it shrinks the step
+    along a direction of ``Z`` with singular value σ by the factor ``σ² / (σ² + w)``, a relative
+    1e-9 for a direction as strong as the average and more only where ``Z`` is nearly singular
+    (6.6e-3 px of a 60 px step on a nearly singular three-point task, measured at ddd90e6). The
+    pull's strength is ``rate``. A larger weight lets the posture trade image error for its pull on
+    the periods where the box binds (at 1e-6, 52 of the sweep's 216 runs change their largest or
+    RMS error by 0.1 px or more). With no pull (``rate`` → 0) the reference step is 0, as the
+    least-norm step's is, and the term leaves the step as it was but for that shrink (a projector
+    ``w N`` as the weight instead would prefer the least motion in ``N``, another step where the
+    box binds: 3 runs of the sweep changed by 0.1 px or more with no pull at all, at ddd90e6).
+
+    With `qpservo.solvers.Predictive` the term weighs on the applied step against a plan whose
+    cost is summed over the horizon, and the planner's own ridge on its step changes (its
+    ``regularization`` × its Hessian's mean diagonal) outweighs the default weight: in
+    docs/tuning.md's example the arm is still 0.10 of its 0.21 rad from home after 5 s (0.001 with
+    `QP`). A weight of 1e-7 brings it home, but then 7 of the 12 acceleration runs change by 0.1 px
+    or more, by up to 64 px (fast, 1 point, 20 ms).
 
     The arm's space is the null space of the period's camera Jacobian, the one the servo formed ``Z``
     with (``StepContext.jacobian``: the robot model's, or the one given to
@@ -137,16 +145,18 @@ class Posture(Term):
 
     What it costs in tracking (the defaults; the 216 runs of the default comparison sweep, qp-daqp,
     against no term: ``python -m benchmarks.posture``): the largest error after step 0 changes by
-    under 0.001 px in the median run, by 0.1 px or more in 2 runs, by up to 0.28 px (fast, 3 points,
-    ΔT = 20 ms); no limit is broken and no step lost. Within a period the image step is the same but
-    for the shrink above; what changes is the path: the arm's configuration differs, and with it the later ``Z`` and the
-    periods where the box binds (that run moves by 0.4 px at some step when its start moves by
-    1e-5 rad). With ``space="task"`` or ``"joint"`` 22 runs change by 0.1 px or more, by up to
-    0.99 px (fast, 1 point, 5 ms): with one point the pull moves the camera along the point's ray.
-    With the acceleration limits the self-motion takes part of the acceleration box: on the 12
-    acceleration runs (``--controllers qp-daqp-acc,mpc-daqp-acc --sequences medium,fast --dt
-    0.05,0.02,0.01``) 2 and 3 runs change by 0.1 px or more, by up to 0.59 px (``qp-daqp-acc``,
-    medium, 3 points, 20 ms).
+    under 0.001 px in the median run; in 2 runs the largest or the RMS error changes by 0.1 px or
+    more, by up to 0.28 px (fast, 3 points, ΔT = 20 ms); no limit is broken and no step lost.
+    Within a period the image step is nearly the same (to 1e-6 px on the one-point problems of the
+    tests; the shrink above otherwise); what changes is the path: the arm's configuration differs,
+    and with it the later ``Z`` and the periods where the box binds (that run moves by 0.4 px at
+    some step when its start moves by 1e-5 rad along joint 1). With ``space="task"`` or
+    ``"joint"`` 22 runs change by 0.1 px or more, by up to 0.99 px (fast, 1 point, 5 ms): with one
+    point the pull moves the camera along the point's ray. With the acceleration limits the
+    self-motion takes part of the acceleration box: on the 12 acceleration runs (``--controllers
+    qp-daqp-acc,mpc-daqp-acc --sequences medium,fast --dt 0.05,0.02,0.01``) 2 and 3 runs change by
+    0.1 px or more, by up to 0.59 px (``qp-daqp-acc``, medium, 3 points, 20 ms; the
+    ``mpc-daqp-acc`` figure is of the weak pull above).
 
     Parameters
     ----------
