@@ -30,13 +30,15 @@ CAMERA = pa10_camera()
 N = ROBOT.n
 
 
-def context(seed: int, points: int = 3):  # type: ignore[no-untyped-def]
-    rng = np.random.default_rng(seed)
-    q = np.clip(ROBOT.home + rng.normal(scale=0.2, size=N), ROBOT.q_min, ROBOT.q_max)
+def context(seed: int, points: int = 3, *, q: np.ndarray | None = None, dt: float = 0.05):  # type: ignore[no-untyped-def]
+    """Points 0.5 m in front of the camera at ``q`` (default: near home, drawn from ``seed``)."""
+    if q is None:
+        rng = np.random.default_rng(seed)
+        q = np.clip(ROBOT.home + rng.normal(scale=0.2, size=N), ROBOT.q_min, ROBOT.q_max)
     T = ROBOT.camera_pose(q)
     pts = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5], [0.0, 0.1, 0.5]])[:points]
     task = image_task(ROBOT, CAMERA, q, pts @ T[:3, :3].T + T[:3, 3], depth=0.5)
-    return make_context(ROBOT, q, dt=0.05, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z)
+    return make_context(ROBOT, q, dt=dt, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z)
 
 
 def _projector(M: np.ndarray) -> np.ndarray:
@@ -391,10 +393,8 @@ def test_the_reference_step_is_finite_and_no_longer_than_the_way_home(
     if edge != "inside":
         joints = rng.random(N) < 0.5
         q[joints] = (ROBOT.q_min if edge == "lower" else ROBOT.q_max)[joints]
-    T = ROBOT.camera_pose(q)
-    pts = np.array([[0.0, 0.0, 0.5], [0.1, 0.0, 0.5], [0.0, 0.1, 0.5]]) + rng.normal(scale=0.01, size=(3, 3))
-    task = image_task(ROBOT, CAMERA, q, pts @ T[:3, :3].T + T[:3, 3], depth=0.5)
-    ctx = make_context(ROBOT, q, dt=dt, camera=CAMERA, pixels=task.pixels, depths=task.depths, Z=task.Z)
+    ctx = context(seed, q=q, dt=dt)
+    assert ctx.Z is not None and ctx.pixels is not None
     posture = Posture(rate=rate, space=space)
     ref = posture.reference_step(ctx)
     whole = ROBOT.difference(q, ROBOT.home)
@@ -404,10 +404,10 @@ def test_the_reference_step_is_finite_and_no_longer_than_the_way_home(
         J = ROBOT.camera_jacobian(q)
         assert np.abs(J @ ref).max() <= 1e-9 * np.abs(J).max() * max(np.linalg.norm(whole), 1e-300)
     if space == "task":
-        assert np.abs(task.Z @ ref).max() <= 1e-9 * np.abs(task.Z).max() * max(np.linalg.norm(whole), 1e-300)
-    target = task.pixels + rng.uniform(-50.0, 50.0, size=(3, 2))
+        assert np.abs(ctx.Z @ ref).max() <= 1e-9 * np.abs(ctx.Z).max() * max(np.linalg.norm(whole), 1e-300)
+    target = ctx.pixels + rng.uniform(-50.0, 50.0, size=(3, 2))
     servo = ImageServo(ROBOT, CAMERA, QP("daqp"), target=target, terms=(posture,))
-    out = servo.step(q, task.pixels, dt=max(dt, 1e-3))
+    out = servo.step(q, ctx.pixels, dt=max(dt, 1e-3))
     assert np.isfinite(out.step.dq).all()
     assert out.bounds.contains(out.step.dq, tol=0.0)
 
