@@ -45,6 +45,8 @@ KEYS = (
     "position_violations",
     "acceleration_violations",
 )
+#: The violation counts among `KEYS`; the acceleration one only counts for the acceleration family.
+VIOLATIONS = KEYS[3:]
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,7 @@ def posture_run(run: PostureRun) -> dict[str, Any]:
         summary = trace.summary()
         # The violations of the limits the controller enforces: a velocity-family run's acceleration
         # count is of limits it was never given.
-        keys = KEYS if controller.family == "acceleration" else KEYS[:-1]
+        keys = KEYS if controller.family == "acceleration" else tuple(k for k in KEYS if k != "acceleration_violations")
         out[label] = {k: summary[k] for k in keys}
         last[label] = trace.q[-1]
     out["moved"] = float(np.abs(last["posture"] - last["plain"]).max())
@@ -137,7 +139,7 @@ def summarize(records: Sequence[dict[str, Any]], *, threshold: float = 0.1) -> l
                 "median_rms": float(np.median(drms)),
                 "over": int(((dmax >= threshold) | (drms >= threshold)).sum()),
                 "lost_changed": sum(r["posture"]["lost_steps"] != r["plain"]["lost_steps"] for r in rs),
-                "violations_changed": sum(r["posture"].get(k) != r["plain"].get(k) for r in rs for k in KEYS[3:]),
+                "violations_changed": sum(r["posture"].get(k) != r["plain"].get(k) for r in rs for k in VIOLATIONS),
             }
         )
     return rows
