@@ -3,6 +3,8 @@ acts where the camera (or the image) does not see, and that without a pull it ch
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -433,3 +435,28 @@ def test_the_arm_space_is_the_null_space_of_the_periods_own_jacobian() -> None:
     np.testing.assert_array_equal(out.context.jacobian, other)
     with pytest.raises(ShapeError, match="jacobian"):
         make_context(ROBOT, ctx.q, dt=0.05, jacobian=np.zeros((5, N)))
+
+
+@given(
+    rate=st.one_of(st.floats(max_value=0.0), st.just(math.inf), st.just(math.nan), st.text(max_size=3), st.none()),
+    space=st.one_of(st.text(max_size=6).filter(lambda t: t not in ("arm", "task", "joint")), st.integers(), st.none()),
+    shape=st.sampled_from([(5, N), (6, N - 1), (6,), (6, N, 1)]),
+    bad=st.sampled_from([0.0, math.nan, math.inf]),
+)
+@settings(max_examples=60, deadline=None)
+def test_bad_posture_settings_and_jacobians_raise_typed_errors_naming_them(
+    rate: object, space: object, shape: tuple[int, ...], bad: float
+) -> None:
+    """A rate that is not a finite number > 0, a space not among POSTURE_SPACES, a context Jacobian
+    of the wrong shape or not finite: each a typed error naming the argument."""
+    with pytest.raises((RangeError, NonFiniteError, ShapeError), match="rate"):
+        Posture(rate=rate)  # type: ignore[arg-type]
+    with pytest.raises(RangeError, match="space"):
+        Posture(space=space)  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="jacobian"):
+        make_context(ROBOT, ROBOT.home, dt=0.05, jacobian=np.zeros(shape))
+    if bad != 0.0:
+        J = ROBOT.camera_jacobian(ROBOT.home)
+        J[2, 3] = bad
+        with pytest.raises(NonFiniteError, match="jacobian"):
+            make_context(ROBOT, ROBOT.home, dt=0.05, jacobian=J)
