@@ -34,7 +34,7 @@ from qpservo.terms import POSTURE_SPACES
 from .common import controller_names, csv_list, get_controller, pa10_models, positive_seconds
 from .compare import DT_GRID
 
-__all__ = ["PostureRun", "build_parser", "main", "posture_run", "summarize"]
+__all__ = ["PostureRun", "build_parser", "counted", "main", "posture_run", "summarize"]
 
 #: What each run records, with and without the posture: the summary keys compared.
 KEYS = (
@@ -161,6 +161,37 @@ def markdown(rows: Sequence[dict[str, Any]], *, threshold: float) -> str:
     return "\n".join(lines)
 
 
+def counted(records: Sequence[dict[str, Any]], *, threshold: float = 0.1) -> list[str]:
+    """One line per run whose largest or RMS error after step 0 changed by ``threshold`` or more:
+    its largest error without the term, the changes, and how far the posture moved the arm.
+
+    Parameters
+    ----------
+    records
+        `posture_run` records.
+    threshold
+        The change counted [px].
+
+    Returns
+    -------
+    lines : list of str
+    """
+    lines = []
+    for r in records:
+        plain, pulled = r["plain"], r["posture"]
+        dmax = abs(pulled[KEYS[0]] - plain[KEYS[0]])
+        drms = abs(pulled[KEYS[1]] - plain[KEYS[1]])
+        if dmax >= threshold or drms >= threshold:
+            largest = plain[KEYS[0]]
+            share = f" ({100.0 * dmax / largest:.1f} %)" if largest > 0.0 else ""
+            lines.append(
+                f"- {r['controller']}, {r['sequence']}, {r['points']} pt, {r['dt'] * 1e3:g} ms: largest error "
+                f"{largest:.1f} px, changed by {dmax:.3f} px{share}, RMS by {drms:.3f} px; "
+                f"the last configuration moved by {r['moved']:.3f} rad"
+            )
+    return lines
+
+
 def _positive(text: str) -> float:
     value = float(text)
     if not value > 0.0:
@@ -220,6 +251,10 @@ def main(argv: list[str] | None = None) -> int:
         f"{len(runs)} runs × 2 in {time.perf_counter() - t0:.0f} s. Change of the largest error after step 0:\n"
     )
     print(markdown(summarize(records, threshold=args.threshold), threshold=args.threshold))
+    lines = counted(records, threshold=args.threshold)
+    if lines:
+        print(f"\nThe runs changed by {args.threshold:g} px or more:\n")
+        print("\n".join(lines))
     return 0
 
 

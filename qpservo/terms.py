@@ -123,8 +123,7 @@ class Posture(Term):
     the minimum norm, chooses the free directions; the pull realised is ``w / (w + ρ)`` of the
     reference, 0.9999) and trades almost no image error for it: being a ridge, it shrinks the step
     along a direction of ``Z`` with singular value σ by the factor ``σ² / (σ² + w)``, a relative
-    1e-9 for a direction as strong as the average and more only where ``Z`` is nearly singular
-    (6.6e-3 px of a 60 px step on a nearly singular three-point task, measured at ddd90e6). The
+    1e-9 for a direction as strong as the average and more only where ``Z`` is nearly singular. The
     pull's strength is ``rate``. A larger weight lets the posture trade image error for its pull on
     the periods where the box binds (at 1e-6, 52 of the sweep's 216 runs change their largest or
     RMS error by 0.1 px or more). With no pull (``rate`` → 0) the reference step is 0, as the

@@ -92,6 +92,9 @@ def test_posture_benchmark_compares_the_same_runs_with_and_without_the_term(caps
     # The baseline is the plain run; a velocity-family run is not judged on acceleration limits.
     assert record["plain"] == {k: plain[k] for k in posture.KEYS if k != "acceleration_violations"}
     assert record["moved"] > 1e-4  # the posture did move the arm: the comparison is not vacuous
+    assert posture.counted([record], threshold=1e9) == []
+    (line,) = posture.counted([record], threshold=0.0)  # every run counts at 0 px
+    assert line.startswith("- qp-daqp, slow, 1 pt, 50 ms: largest error") and f"{record['moved']:.3f} rad" in line
     rows = posture.summarize([record], threshold=1e9)
     assert rows[0]["runs"] == 1 and rows[0]["over"] == 0 and rows[0]["violations_changed"] == 0
     assert posture.main(["--sequences", "slow", "--points", "1", "--dt", "0.5,1.0"]) == 0
