@@ -115,6 +115,68 @@ def test_posture_benchmark_rejects_bad_flags() -> None:
         assert info.value.code == 2
 
 
+def test_prediction_benchmark_runs_the_benchmark_planner_and_orders_the_predictions() -> None:
+    from benchmarks import prediction
+    from benchmarks.common import acceleration_limits, pa10_models
+    from qpservo import ConstantVelocityKalman, simulate
+    from qpservo.solvers import Predictive
+
+    robot, camera = pa10_models()
+    # Its "kalman" row is mpc-daqp-acc as simulate() runs it: the clock and the explicit target change nothing.
+    plain = simulate(
+        robot,
+        camera,
+        "fast",
+        3,
+        solver=Predictive(),
+        dt=0.05,
+        limits=acceleration_limits(),
+        feedforward=ConstantVelocityKalman(),
+    ).summary()
+    timing = ("solve_time_median_us", "solve_time_p99_us")  # the machine's, not the run's
+    got = prediction.run("kalman", "fast", 3, 0.05)
+    assert {k: v for k, v in got.items() if k not in timing} == {k: v for k, v in plain.items() if k not in timing}
+    rms = {e: prediction.run(e, "fast", 3, 0.05)["rms_error_after_start_px"] for e in prediction.ESTIMATES}
+    # Knowing the future beats any estimate, and any estimate beats assuming the target still.
+    assert rms["preview"] < 0.5 * rms["kalman"] and rms["kalman"] < 0.8 * rms["still"]
+    assert rms["true-velocity"] < rms["still"]
+    with pytest.raises(ValueError, match="estimate"):
+        prediction.run("psychic", "fast", 3, 0.05)
+
+
+def test_prediction_marker_clock_counts_the_path_and_refuses_a_pose_off_it() -> None:
+    import numpy as np
+
+    from benchmarks import prediction
+    from benchmarks.common import pa10_models
+    from qpservo import load_sequence, marker_points
+
+    robot, camera = pa10_models()
+    poses = load_sequence("fast")
+    clock = prediction.MarkerClock(camera, poses)
+    T, pts = robot.camera_pose(robot.home), marker_points(3)
+    clock.measure(T, poses[0], pts)
+    assert clock.step == 0
+    moved = np.flatnonzero(np.abs(poses - poses[1]).max(axis=(1, 2)) > 0)[0]
+    with pytest.raises(RuntimeError, match="pose 1"):
+        clock.measure(T, poses[moved], pts)  # a pose that is not the path's next
+    clock.reset()
+    assert clock.step == -1
+
+
+def test_prediction_benchmark_writes_its_table_and_rejects_bad_flags(tmp_path: Path) -> None:
+    from benchmarks import prediction
+
+    out = tmp_path / "prediction.md"
+    assert prediction.main(["--estimates", "preview", "--per-run", "--markdown", str(out)]) == 0
+    text = out.read_text()
+    assert "`preview` *(yardstick)*" in text and "| fast, 3 pt, 10 ms |" in text
+    for flags in (["--estimates", "psychic"], ["--estimates", ""], ["--decay", "0"], ["--decay", "1.5"]):
+        with pytest.raises(SystemExit) as info:
+            prediction.main(flags)
+        assert info.value.code == 2
+
+
 @pytest.mark.parametrize(("points", "dt_ms"), [(1, 1000), (3, 1000), (1, 5), (3, 10), (3, 20)])
 def test_the_2016_conventions_reproduce_the_published_2016_figures(points: int, dt_ms: int) -> None:
     """The 2016 code's step (pinv-2016), its points on MarkerTexture and its summed error against the
