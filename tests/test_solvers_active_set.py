@@ -55,6 +55,42 @@ def test_the_true_active_set_verifies_and_wrong_ones_do_not(seed: int, rows: int
         assert try_working_set(p, WorkingSet((0,) * N, ())) is None
 
 
+@settings(max_examples=200, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    rows=st.sampled_from([2, 6]),
+    z_scale=st.sampled_from([1e-8, 1e-3, 1.0, 1e3, 1e8]),
+    state=st.lists(st.sampled_from([-1, 0, 1]), min_size=N, max_size=N),
+)
+def test_a_boxed_solution_is_inside_its_box_exactly(seed: int, rows: int, z_scale: float, state: list[int]) -> None:
+    # `Solution.boxed` lets the QP skip its second look at the box: it must hold with no tolerance,
+    # for any working set tried (the true one, wrong ones) and any scale of Z.
+    Z, dU, lb, ub, rho = problem(seed, rows)
+    p = assemble(Z * z_scale, dU, Bounds(lb, ub), (), (), rho * z_scale**2)
+    for ws in (WorkingSet(tuple(state), ()), working_set_of(p, reference(Z * z_scale, dU, lb, ub, rho * z_scale**2))):
+        solution = try_working_set(p, ws)
+        if solution is None or not solution.boxed:
+            continue
+        x = solution.x
+        assert x.shape == (N,) and np.isfinite(x).all()
+        assert (lb <= x).all() and (x <= ub).all()
+        fixed = np.array(solution.working_set.state)
+        np.testing.assert_array_equal(x[fixed > 0], ub[fixed > 0])
+        np.testing.assert_array_equal(x[fixed < 0], lb[fixed < 0])
+
+
+def test_an_answer_with_rows_is_never_boxed() -> None:
+    Z, dU, lb, ub, rho, G, h = cutting_rows(3, 2)
+    p = assemble(Z, dU, Bounds(lb, ub), (LinearInequality(G, h),), (), rho)
+    x, _ = quadprog_step(Z, dU, rho, lb, ub, G=G, h=h)
+    solution = polish(p, x)
+    assert solution is not None and not solution.boxed
+    # The box alone, from its own optimum: boxed.
+    box = assemble(Z, dU, Bounds(lb, ub), (), (), rho)
+    alone = try_working_set(box, working_set_of(box, reference(Z, dU, lb, ub, rho), tol=1e-10))
+    assert alone is not None and alone.boxed
+
+
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 10_000), scale=st.sampled_from([1e-4, 1e-3, 1e-2]))
 def test_polish_from_a_perturbed_answer_finds_the_optimum(seed: int, scale: float) -> None:

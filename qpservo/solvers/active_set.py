@@ -79,23 +79,30 @@ class Solution(NamedTuple):
         Its active constraints.
     task_error
         ``½‖Z dq − dU‖²`` [px²] at the optimum (the task rows of ``A x − b``).
+    boxed
+        True when ``x`` is inside the box of a problem without rows by construction: each free value
+        was compared with its bounds, each fixed one is its bound (as a float, not computed). A
+        caller need not check it again. False: check it (a QR solve, rows, slacks).
     """
 
     x: FloatArray
     working_set: WorkingSet
     task_error: float
+    boxed: bool = False
 
 
-_LAYOUTS: dict[tuple[int, ...], tuple[list[int], FloatArray]] = {}
+_LAYOUTS: dict[tuple[int, ...], tuple[list[int], FloatArray, np.ndarray]] = {}
 
 
-def _layout(state: tuple[int, ...]) -> tuple[list[int], FloatArray]:
-    """The free indices and the free-column mask of a working set (cached: working sets repeat)."""
+def _layout(state: tuple[int, ...]) -> tuple[list[int], FloatArray, np.ndarray]:
+    """The free indices (a list, and an index array for ``take``: a fraction of a list index's cost)
+    and the free-column mask of a working set (cached: working sets repeat)."""
     found = _LAYOUTS.get(state)
     if found is None:
         if len(_LAYOUTS) > 4096:
             _LAYOUTS.clear()
-        found = ([i for i, s in enumerate(state) if not s], np.array([0.0 if s else 1.0 for s in state]))
+        free = [i for i, s in enumerate(state) if not s]
+        found = (free, np.array([0.0 if s else 1.0 for s in state]), np.array(free, dtype=np.intp))
         _LAYOUTS[state] = found
     return found
 
@@ -196,9 +203,9 @@ def _try_box_ridge(p: LeastSquaresQP, state: tuple[int, ...]) -> Solution | None
             # Z x − b = −ρ y then drifts (1.5 % of the task error at |Z| ~ 1e8): compute it.
             res = A.dot(x)
             res -= b
-            return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)))
-        return Solution(x, WorkingSet(state, ()), 0.5 * rho * rho * float(y.dot(y)))
-    free = _layout(state)[0]
+            return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)), True)
+        return Solution(x, WorkingSet(state, ()), 0.5 * rho * rho * float(y.dot(y)), True)
+    free, _, free_index = _layout(state)
     if not free:
         x = np.array(values)
         res = A.dot(x)
@@ -210,8 +217,8 @@ def _try_box_ridge(p: LeastSquaresQP, state: tuple[int, ...]) -> Solution | None
         size = an2 * max(max(values), -min(values)) + math.sqrt(an2 * float(b.dot(b)))
         if any(s * gl[i] > 1e-12 * size + 1e-300 for i, s in enumerate(state)):
             return None
-        return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)))
-    Af = A[:, free]
+        return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)), True)
+    Af = A.take(free_index, 1)
     M = Af.T.dot(Af)
     M.ravel()[:: len(free) + 1] += rho
     _, xf, info = dposv(M, Af.T.dot(r))
@@ -243,7 +250,7 @@ def _try_box_ridge(p: LeastSquaresQP, state: tuple[int, ...]) -> Solution | None
                 return None
             if gi > -band:
                 return _try_general(p, WorkingSet(state, ()))
-    return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)))
+    return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)), True)
 
 
 def _fixed_vector(state: tuple[int, ...] | list[int], lo: list[float], hi: list[float]) -> FloatArray:

@@ -462,8 +462,9 @@ class QP(CheckedSolver):
         iterations: int,
         message: str,
     ) -> Step:
-        x, ws, task_error = solution
-        broken, out = _broken(p, x)
+        x, ws, task_error, boxed = solution
+        # A box-only answer inside its box by construction (`Solution.boxed`) needs no second look.
+        broken, out = ("", 0.0) if boxed and p.G is None else _broken(p, x)
         clipped = out > 0.0
         if broken:
             # The exact solve's answer must keep the box and the rows it was given; one that does not
