@@ -218,7 +218,7 @@ def _try_box_ridge(p: LeastSquaresQP, state: tuple[int, ...]) -> Solution | None
         if any(s * gl[i] > 1e-12 * size + 1e-300 for i, s in enumerate(state)):
             return None
         return Solution(x, WorkingSet(state, ()), 0.5 * float(res.dot(res)), True)
-    Af = A.take(free_index, 1)
+    Af = A.T.take(free_index, 0).T  # F-ordered as A[:, free] is: the products below round the same
     M = Af.T.dot(Af)
     M.ravel()[:: len(free) + 1] += rho
     _, xf, info = dposv(M, Af.T.dot(r))
