@@ -196,6 +196,11 @@ def run(estimate: str, sequence: str, points: int, dt: float, *, decay: float = 
     -------
     dict
         The trace's summary.
+
+    Raises
+    ------
+    RuntimeError
+        If a yardstick's step fell back (its prediction raised: the path and the run out of step).
     """
     if estimate not in ESTIMATES:
         raise ValueError(f"estimate: expected one of {', '.join(ESTIMATES)}, got {estimate!r}")
@@ -228,7 +233,12 @@ def run(estimate: str, sequence: str, points: int, dt: float, *, decay: float = 
         measurement=clock,
         target=target,
     )
-    return trace.summary()
+    summary = trace.summary()
+    if estimate in ORACLES and summary["fallbacks"]:
+        # The servo guards a solver of its own subclass: an Oracle that raised (a clock out of step
+        # with the path) would have fallen back and logged, and its row would be no yardstick.
+        raise RuntimeError(f"{estimate} on {sequence}, {points} pt, {dt * 1e3:g} ms: {summary['fallbacks']} fallbacks")
+    return summary
 
 
 def _baseline() -> list[dict[str, Any]]:

@@ -162,6 +162,28 @@ def test_prediction_marker_clock_counts_the_path_and_refuses_a_pose_off_it() -> 
         clock.measure(T, poses[moved], pts)  # a pose that is not the path's next
     clock.reset()
     assert clock.step == -1
+    # The oracle refuses a step whose measured pixels are not the path's pose at the clock's count.
+    from qpservo.limits import make_context
+
+    oracle = prediction.Oracle(robot, camera, clock, pts, preview=True)
+    clock.measure(T, poses[0], pts)
+    seen = camera.project(prediction.marker_points_in_camera(T, poses[0], pts))[0]
+    context = make_context(robot, robot.home, dt=0.05, pixels=seen, camera=camera, target=seen)
+    assert oracle.target_travel(context).shape[1] == 6
+    with pytest.raises(RuntimeError, match="does not give the pixels"):
+        oracle.target_travel(make_context(robot, robot.home, dt=0.05, pixels=seen + 1.0, camera=camera, target=seen))
+
+
+def test_prediction_benchmark_refuses_a_yardstick_that_fell_back(monkeypatch: pytest.MonkeyPatch) -> None:
+    from benchmarks import prediction
+
+    def broken(self: object, context: object) -> None:
+        raise RuntimeError("out of step")
+
+    # The servo guards the Oracle (a subclass) and falls back: the run must not pass as a yardstick.
+    monkeypatch.setattr(prediction.Oracle, "target_travel", broken)
+    with pytest.raises(RuntimeError, match="preview on fast, 1 pt, 50 ms: 50 fallbacks"):
+        prediction.run("preview", "fast", 1, 0.05)
 
 
 def test_prediction_benchmark_writes_its_table_and_rejects_bad_flags(tmp_path: Path) -> None:
