@@ -67,7 +67,8 @@ class HorizonRow(NamedTuple):
     solve_median_us: float
 
 
-def _geo(values: Sequence[float]) -> float:
+def geometric_mean(values: Sequence[float]) -> float:
+    """The geometric mean of positive ratios."""
     return float(math.exp(np.mean(np.log(values))))
 
 
@@ -86,7 +87,7 @@ def measure(horizons: Sequence[int], *, moves: int | str | None = None) -> tuple
     rows, baseline_lost
         One `HorizonRow` per horizon; lost steps of ``qp-daqp-acc`` summed over the runs.
     """
-    base = _baseline()
+    base = baseline_summaries()
     rows = [
         HorizonRow(N, *_figures(lambda N=N: Predictive(N, moves=moves), base))  # type: ignore[arg-type, misc]
         for N in horizons
@@ -94,8 +95,8 @@ def measure(horizons: Sequence[int], *, moves: int | str | None = None) -> tuple
     return rows, sum(int(b["lost_steps"]) for b in base)
 
 
-def _baseline() -> list[dict[str, Any]]:
-    """``qp-daqp-acc``'s summary of each run."""
+def baseline_summaries() -> list[dict[str, Any]]:
+    """``qp-daqp-acc``'s summary of each of `RUNS`."""
     robot, camera = pa10_models()
     limits = acceleration_limits()
     return [simulate(robot, camera, s, n, solver=QP("daqp"), dt=dt, limits=limits).summary() for s, n, dt in RUNS]
@@ -118,7 +119,7 @@ def _figures(
         worst.append(m["max_error_after_start_px"] / b["max_error_after_start_px"])
         lost += int(m["lost_steps"])
         solves.append(trace.solve_time)
-    return _geo(rms), _geo(worst), max(rms), lost, float(np.median(np.concatenate(solves)) * 1e6)
+    return geometric_mean(rms), geometric_mean(worst), max(rms), lost, float(np.median(np.concatenate(solves)) * 1e6)
 
 
 class LookaheadRow(NamedTuple):
@@ -156,7 +157,7 @@ def measure_lookaheads(lookaheads: Sequence[float]) -> tuple[list[LookaheadRow],
     rows, baseline_lost
         One `LookaheadRow` per lookahead (the fixed horizon first); lost steps of ``qp-daqp-acc``.
     """
-    base = _baseline()
+    base = baseline_summaries()
     dts = sorted({dt for _, _, dt in RUNS}, reverse=True)
     rows = [LookaheadRow(None, (DEFAULT_HORIZON,) * len(dts), *_figures(lambda: Predictive(DEFAULT_HORIZON), base))]
     for T in lookaheads:

@@ -25,7 +25,6 @@ numbers do not depend on the machine.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -35,7 +34,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from benchmarks.common import acceleration_limits, environment, pa10_models
-from benchmarks.horizon import RUNS
+from benchmarks.horizon import RUNS, baseline_summaries, geometric_mean
 from qpservo import (
     MARKER_START,
     Camera,
@@ -49,7 +48,7 @@ from qpservo import (
 )
 from qpservo._validation import FloatArray
 from qpservo.measurement import Measurement, marker_points_in_camera
-from qpservo.solvers import QP, Predictive
+from qpservo.solvers import Predictive
 from qpservo.solvers.predictive import DEFAULT_DECAY
 
 #: The predictions compared, in the order of the table (from none to the true future).
@@ -172,10 +171,6 @@ class EstimateRow(NamedTuple):
     per_run: tuple[tuple[float, float], ...]
 
 
-def _geo(values: Sequence[float]) -> float:
-    return float(math.exp(np.mean(np.log(values))))
-
-
 def _violations(summary: dict[str, Any]) -> int:
     return sum(int(summary[key]) for key in ("velocity_violations", "position_violations", "acceleration_violations"))
 
@@ -241,13 +236,6 @@ def run(estimate: str, sequence: str, points: int, dt: float, *, decay: float = 
     return summary
 
 
-def _baseline() -> list[dict[str, Any]]:
-    """``qp-daqp-acc``'s summary of each run."""
-    robot, camera = pa10_models()
-    limits = acceleration_limits()
-    return [simulate(robot, camera, s, n, solver=QP("daqp"), dt=dt, limits=limits).summary() for s, n, dt in RUNS]
-
-
 def measure(
     estimates: Sequence[str] = ESTIMATES,
     *,
@@ -270,7 +258,7 @@ def measure(
     rows, baseline
         One `EstimateRow` per estimate; the baseline's lost steps and violations summed over the runs.
     """
-    base = _baseline()
+    base = baseline_summaries()
     rows = []
     for name in estimates:
         if progress is not None:
@@ -282,9 +270,8 @@ def measure(
             big.append(m["max_error_after_start_px"] / b["max_error_after_start_px"])
             lost += int(m["lost_steps"])
             bad += _violations(m)
-        rows.append(
-            EstimateRow(name, _geo(rms), _geo(big), max(rms), max(big), lost, bad, tuple(zip(rms, big, strict=True)))
-        )
+        per_run = tuple(zip(rms, big, strict=True))
+        rows.append(EstimateRow(name, geometric_mean(rms), geometric_mean(big), max(rms), max(big), lost, bad, per_run))
     baseline = {"lost": sum(int(b["lost_steps"]) for b in base), "violations": sum(_violations(b) for b in base)}
     return rows, baseline
 
