@@ -5,7 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from benchmarks import horizon, step_timing, vision, vision_loop
 
@@ -172,6 +175,49 @@ def test_prediction_marker_clock_counts_the_path_and_refuses_a_pose_off_it() -> 
     assert oracle.target_travel(context).shape[1] == 6
     with pytest.raises(RuntimeError, match="does not give the pixels"):
         oracle.target_travel(make_context(robot, robot.home, dt=0.05, pixels=seen + 1.0, camera=camera, target=seen))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    sequence=st.sampled_from(["slow", "medium", "fast"]),
+    points=st.sampled_from([1, 3]),
+    step=st.integers(0, 10_000),
+    decay=st.floats(1e-6, 1.0),
+    preview=st.booleans(),
+)
+def test_the_oracle_travel_is_finite_and_starts_from_the_measured_pixels(
+    sequence: str, points: int, step: int, decay: float, preview: bool
+) -> None:
+    from benchmarks import prediction
+    from benchmarks.common import pa10_models
+    from qpservo import load_sequence, marker_points
+    from qpservo.limits import make_context
+
+    robot, camera = pa10_models()
+    poses, pts = load_sequence(sequence), marker_points(points)
+    clock = prediction.MarkerClock(camera, poses)
+    k = step % poses.shape[0]
+    T = robot.camera_pose(robot.home)
+    for i in range(k + 1):
+        clock.measure(T, poses[i], pts)
+    oracle = prediction.Oracle(robot, camera, clock, pts, preview=preview, decay=decay)
+    seen = camera.project(prediction.marker_points_in_camera(T, poses[k], pts))[0]
+    travel = oracle.target_travel(make_context(robot, robot.home, dt=0.05, pixels=seen, camera=camera, target=seen))
+    assert travel.shape[1] == 2 * points and np.isfinite(travel).all()
+    if k == 0 and not preview:
+        assert not travel.any()  # no period seen yet: no velocity
+    if preview and k == poses.shape[0] - 1:
+        assert not travel.any()  # the path's end: held at its last pose
+
+
+def test_the_prediction_benchmark_refuses_bad_settings() -> None:
+    from benchmarks import prediction
+    from qpservo.errors import RangeError
+
+    with pytest.raises(RangeError, match="decay"):
+        prediction.run("kalman", "fast", 1, 0.05, decay=0.0)
+    with pytest.raises(ValueError, match="estimate"):
+        prediction.run("", "fast", 1, 0.05)
 
 
 def test_prediction_benchmark_refuses_a_yardstick_that_fell_back(monkeypatch: pytest.MonkeyPatch) -> None:
