@@ -111,6 +111,61 @@ def test_the_plan_is_the_optimum_an_independent_solver_finds(seed: int) -> None:
     np.testing.assert_allclose(ours.x[: ROBOT.n], theirs[: ROBOT.n], atol=1e-5)
 
 
+def every_stage_velocity_rows(mpc: Predictive, ctx, p) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """``|dq_j| <= v_max (dt − tau)`` at every later stage j, written from the documented block rule
+    (on the later stages' slack, if the problem has one): the rows the planner keeps only at the
+    ends of blocks."""
+    n = ROBOT.n
+    span = ctx.dt - ctx.tau
+    V = ROBOT.v_max * span
+    last = ctx.v_prev * span
+    block = stage_blocks(mpc.horizon, mpc.moves)
+    blocks = max(block) + 1
+    coef = np.zeros(blocks)  # stage j's step is last + Σ_b coef[b] u_b
+    G, h = [], []
+    for j in range(mpc.horizon):
+        if block[j] >= 0:
+            coef[block[j]] += 1.0
+        if j == 0:
+            continue
+        for k in range(n):
+            for sign in (1.0, -1.0):
+                g = np.zeros(p.nx)
+                g[np.arange(blocks) * n + k] = sign * coef
+                if p.nx > p.n:
+                    g[p.n] = -1.0
+                G.append(g)
+                h.append(V[k] - sign * last[k])
+    return np.array(G), np.array(h)
+
+
+@pytest.mark.parametrize("moves", [None, 5, 3, 1])
+@pytest.mark.parametrize("seed", range(4))
+def test_velocity_rows_at_the_ends_of_blocks_keep_every_stage(moves, seed: int) -> None:  # type: ignore[no-untyped-def]
+    # Within a block the step changes by the same move each stage: it lies between its values at
+    # the block's ends, so the plan with rows at the ends only is the plan with rows at every stage.
+    mpc = Predictive(12, moves=moves)
+    ctx, _, rows, _ = period(seed, dt=0.01, near_limit=seed % 2 == 1)
+    # The arm near full speed, so that later stages can reach the velocity limits.
+    signs = np.where(np.random.default_rng(seed).random(ROBOT.n) < 0.5, -1.0, 1.0)
+    ctx = dataclasses.replace(ctx, v_prev=0.95 * ROBOT.v_max * signs)
+    bounds = bounds_from_limits(ACC, ctx)[0]
+    p = mpc.build_period(ctx, bounds, rows, limits=ACC)
+    if mpc.moves > 1:
+        assert (np.abs(p.G).sum(axis=1) > 0).any()  # rows to test
+    G_all, h_all = every_stage_velocity_rows(mpc, ctx, p)
+    ub = np.minimum(p.ub, 1e20)
+    # The planner's problem and the one with every stage's rows, both solved by quadprog.
+    ours = qpsolvers.solve_qp(p.H, p.f, p.G if p.m else None, p.h if p.m else None, lb=p.lb, ub=ub, solver="quadprog")
+    G = np.vstack((p.G, G_all)) if p.m else G_all
+    h = np.concatenate((p.h, h_all)) if p.m else h_all
+    theirs = qpsolvers.solve_qp(p.H, p.f, G, h, lb=p.lb, ub=ub, solver="quadprog")
+    assert ours is not None and theirs is not None
+    assert (G_all @ ours - h_all).max() <= 1e-9 * (1.0 + np.abs(h_all).max())  # every stage kept
+    assert p.objective(ours) == pytest.approx(p.objective(theirs), rel=1e-9, abs=1e-12)
+    np.testing.assert_allclose(ours[: ROBOT.n], theirs[: ROBOT.n], atol=1e-8)
+
+
 @pytest.mark.parametrize("seed", range(8))
 def test_a_horizon_of_one_is_the_one_step_qp(seed: int) -> None:
     # Same task optimum; they differ only in the null space of Z, which the one-step QP's ridge sends

@@ -215,6 +215,13 @@ class _Structure:
         starts = np.array([np.flatnonzero(block == b)[0] for b in range(self.blocks)])
         shift = block[np.minimum(starts + 1, N - 1)]  # block b's value next period: old block
         self.shift = np.where(shift >= 0, shift, np.arange(self.blocks))  # a held stage: keep its own
+        # The later stages that end a block. Within a block the step changes by the same u_b each
+        # stage, so each joint's step is linear in j there and lies between its values at the block's
+        # two ends (the first is the last block's end, or stage 0, in the servo's box): velocity rows
+        # at the ends alone keep every stage. Held stages (one move) repeat stage 0's step: none.
+        ends = np.ones(N, dtype=bool)
+        ends[:-1] = block[1:] != block[:-1]
+        self.ends = np.flatnonzero(ends[1:] & (block[1:] >= 0)) + 1
 
 
 class Predictive(CheckedSolver):
@@ -924,10 +931,12 @@ class Predictive(CheckedSolver):
             hs.append(h)
 
         if velocity is not None:
-            # Velocity: |dq_j| <= V where stage j can reach it.
-            side, s, k = np.nonzero(step[:, 1:] > V)
+            # Velocity: |dq_j| <= V at the stages that end a block (which keeps the stages between,
+            # see `_Structure.ends`), where the stage can reach it (a block's end reaches farthest).
+            ends = st.ends
+            side, s, k = np.nonzero(step[:, ends] > V)
             if s.size:
-                s += 1
+                s = ends[s]
                 add(st.C1[s], side, k, V[k] - sign[side] * p[k])
         if position is not None:
             below, above = ctx.robot.position_margins(ctx.q)
