@@ -16,7 +16,8 @@ The variables are the step changes ``Δ_j = dq_j − dq_{j−1}`` (``dq_{−1}``
 that the acceleration limits, the constraints that bind most on a real arm, are simple bounds: the
 condensed problem has ``n·moves`` variables (move blocking, below; ``n N`` with one move per stage),
 a dense least-squares matrix ``(2M N, n·moves)``, and rows only where a velocity, position or braking
-limit can bind within the horizon (about half the periods of the benchmark's acceleration runs).
+limit can bind within the horizon (about half the periods of the benchmark's acceleration runs);
+velocity rows only at the stages that end a block (the step is linear in the stage within a block).
 The first stage carries the servo's own box (every limit, exactly, braking included) and its rows
 (the field of view); later stages carry the velocity box, the acceleration box, the position limits
 and, with braking, a linear inner bound of the viability condition ``v <= sqrt(2 a d)`` (the chord
@@ -905,7 +906,7 @@ class Predictive(CheckedSolver):
         position: Any,
     ) -> tuple[FloatArray, FloatArray] | None:
         """The later stages' velocity, position and braking rows ``(G, h)``, only where a stage can
-        reach them (None: nowhere).
+        reach them (None: nowhere); velocity rows only at the ends of blocks (`_Structure.ends`).
 
         Both directions are handled at once: index 0 of the leading axis is motion toward ``+``
         (the upper limits), index 1 toward ``−``, each as a non-negative distance.
