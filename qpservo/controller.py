@@ -388,8 +388,13 @@ class ImageServo:
 
     def hold(self) -> None:
         """Record that the robot held still this period (no command went out in time): the next period
-        starts from zero velocity."""
+        starts from zero velocity.
+
+        The period's measurement was not used, so the target-motion estimate restarts (as after a
+        lost period); an online depth estimate is moved on by the camera's motion of the last step
+        (and none for this period)."""
         self._v_prev = self._zero_v
+        self._interrupted(None)
 
     # -- one period -----------------------------------------------------------------------------
     def step(
@@ -567,6 +572,7 @@ class ImageServo:
         """Feed the estimators this period's pixels and the last period's own motion; the depths to use
         and the predicted target motion."""
         previous = self._previous
+        self._previous = None  # taken: a period that ends without a step (`_brake`) must not take it again
         if self._depth_estimator is not None:
             if previous is not None:
                 self._depth_estimator.update(previous[0], uv, previous[1], self._camera)
@@ -688,11 +694,27 @@ class ImageServo:
             message,
         )
         self._v_prev = dq / span
-        # No measurement: the target's motion is unknown from here (the estimators restart).
-        self._previous = None
+        motion = None if self._depth_estimator is None else self._robot.camera_jacobian_unchecked(qa).dot(dq)
+        self._interrupted(motion)
+        return ServoStep(step, np.zeros((0, n)), np.zeros(0), bounds, ctx)
+
+    def _interrupted(self, motion: FloatArray | None) -> None:
+        """A period without a measurement used (lost, or held): the target's motion is unknown from
+        here, so its estimate restarts. The camera still moved: an online depth estimate is moved on
+        by the last step's motion (made over the period now ending), and the next period's update
+        moves it on by this period's ``motion`` (``J dq`` of the step just chosen; None: held still)."""
         if self.feedforward is not None:
             self.feedforward.update(None, None)
-        return ServoStep(step, np.zeros((0, n)), np.zeros(0), bounds, ctx)
+        previous = self._previous
+        estimator = self._depth_estimator
+        if estimator is None:
+            self._previous = None
+            return
+        unseen = np.full((self._n, 2), np.nan)
+        if previous is not None:
+            estimator.update(previous[0], unseen, previous[1], self._camera)
+        still = np.zeros(6) if motion is None else motion
+        self._previous = (unseen, still, unseen)
 
     def __repr__(self) -> str:
         return (

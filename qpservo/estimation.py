@@ -563,8 +563,11 @@ class DepthEstimator(FixedSettings):
         ok = np.isfinite(previous).all(axis=1) & seen
         if self._last_px is None or self._last_px.shape[0] != n:
             self._last_px = np.array(previous, dtype=np.float64)  # NaN rows: never seen yet
-        if not seen.all():
-            self._carry(np.flatnonzero(~seen & np.isfinite(self._last_px).all(axis=1)), twist, (fx, fy, cx, cy))
+        if not ok.all():
+            # Points without a measured motion this period (not seen now, or seen again after a
+            # miss) are moved on by the camera's motion from their last seen pixels, before those
+            # are replaced.
+            self._carry(np.flatnonzero(~ok & np.isfinite(self._last_px).all(axis=1)), twist, (fx, fy, cx, cy))
         self._last_px[seen] = pixels[seen]
         if not ok.any():
             return
@@ -627,9 +630,10 @@ class DepthEstimator(FixedSettings):
             PP[i] = ((n00, n01, n02), (n01, n11, n12), (n02, n12, n22))
 
     def _carry(self, lost: np.ndarray, twist: FloatArray, k: tuple[float, ...]) -> None:
-        """Move the inverse depth of points not seen this period on by the camera's motion (from their
-        last seen pixels), as the update does for the points seen: a point lost while the camera
-        closes in then comes back with its depth near where it is, not where it was."""
+        """Move the inverse depth of points without a measured motion this period (not seen now, or
+        seen again after a miss) on by the camera's motion (from their last seen pixels), as the
+        update does for the points measured: a point lost while the camera closes in then comes back
+        with its depth near where it is, not where it was."""
         if not lost.size:
             return
         assert self._x is not None and self._P is not None and self._last_px is not None

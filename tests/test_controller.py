@@ -379,3 +379,92 @@ def test_target_depth_gain_and_timing_are_named_when_wrong() -> None:
     servo = ImageServo(robot, camera, QP("daqp"), target=px + 5.0)
     with pytest.raises(TimingError, match="left for motion"):
         servo.step(np.array(robot.home), px, dt=5e-324)
+
+
+# -- periods without a step: what the estimators are told ------------------------------------------
+def _camera_view(robot, q, pts):  # type: ignore[no-untyped-def]
+    """The marker's points (at its start pose) in the camera at ``q``: pixels and depths."""
+    from qpservo.measurement import marker_points_in_camera
+
+    R, t, _ = robot.camera_kinematics(q)
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    p = marker_points_in_camera(T, MARKER_START, pts)
+    return pa10_camera().project(p)[0], p[:, 2]
+
+
+@pytest.mark.parametrize("acceleration", [False, True], ids=["velocity limits", "acceleration limits"])
+@pytest.mark.parametrize("lose", ["brake", "nan pixels"])
+def test_a_lost_period_keeps_the_cameras_motion_in_the_depth_estimate(lose: str, acceleration: bool) -> None:
+    """A still marker, the target spread 1.6 × so that the servo closes in: with a period lost, the
+    depth estimate still gets all of the camera's motion (the last step's and the braking step's).
+    Before, both were dropped: 1.84 % off against 0.30 % without the loss. With acceleration limits
+    the braking step still moves the camera."""
+    from qpservo.estimation import DepthEstimator
+    from qpservo.limits import AccelerationLimit, PositionLimit, VelocityLimit
+
+    limits = (VelocityLimit(), PositionLimit(), *((AccelerationLimit(),) if acceleration else ()))
+
+    robot, camera = pa10(), pa10_camera()
+    pts = marker_points(4)
+
+    def run(lost: tuple[int, ...]) -> float:
+        q = robot.home.copy()
+        uv0, z0 = _camera_view(robot, q, pts)
+        c = uv0.mean(axis=0)
+        servo = ImageServo(
+            robot,
+            camera,
+            QP("daqp"),
+            target=c + 1.6 * (uv0 - c),
+            depth="estimated",
+            gain=0.05,
+            depth_estimator=DepthEstimator(z0.copy()),
+            limits=limits,
+        )
+        for k in range(20):
+            uv, z = _camera_view(robot, q, pts)
+            if k not in lost:
+                out = servo.step(q, uv, dt=0.05)
+            elif lose == "brake":
+                out = servo.brake(q, dt=0.05)
+            else:
+                out = servo.step(q, np.full_like(uv, np.nan), dt=0.05)
+            q = robot.integrate(q, out.step.dq)
+        assert out.step.status.value != "lost"
+        d = servo.depth_estimator.depths
+        return float(np.max(np.abs(d - z) / z))
+
+    assert abs(run((10,)) - run(())) < 0.002
+
+
+def test_holding_still_restarts_the_target_motion_estimate() -> None:
+    """A period the robot held (no command in time) was not measured: the next estimate restarts, and
+    does not read two periods of the target's motion as one (it predicted twice the motion)."""
+    from qpservo.estimation import FiniteDifference
+
+    robot, camera = pa10(), pa10_camera()
+    pts = marker_points(1)
+    from qpservo.measurement import marker_points_in_camera
+
+    def view(q: np.ndarray, k: int) -> np.ndarray:
+        R, t, _ = robot.camera_kinematics(q)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        M = MARKER_START.copy()
+        M[:3, 3] += k * np.array([0.004, 0.0, 0.0])  # 4 mm a period
+        return camera.project(marker_points_in_camera(T, M, pts))[0]
+
+    q = robot.home.copy()
+    servo = ImageServo(robot, camera, QP("daqp"), target=view(q, 0), depth=0.5, feedforward=FiniteDifference())
+    fed = {}
+    for k in range(25):
+        if k == 20:
+            servo.hold()
+            continue
+        out = servo.step(q, view(q, k), dt=0.05)
+        fed[k] = out.context.feedforward
+        q = robot.integrate(q, out.step.dq)
+    truth = view(q, 25) - view(q, 24)  # the target's image motion over a period, about −6.6 px on u
+    assert fed[19] is not None and fed[21] is None
+    np.testing.assert_allclose(fed[22], truth, atol=0.2)

@@ -260,7 +260,9 @@ def test_feedforward_cuts_the_rms_error_to_a_third_or_less(sequence: str, points
 
 
 def test_a_point_lost_while_the_camera_closes_in_comes_back_at_its_depth() -> None:
-    """Its inverse depth moves on with the camera's motion while it is not seen (from its last pixels)."""
+    """Its inverse depth moves on with the camera's motion while it is not seen (from its last pixels),
+    and on the period it is seen again: it comes back with the depth error it had when it was lost
+    (in metres: a still point's depth changes by the camera's motion, the estimate's by the same)."""
     import pinocchio as pin
 
     rng = np.random.default_rng(1)
@@ -277,11 +279,42 @@ def test_a_point_lost_while_the_camera_closes_in_comes_back_at_its_depth() -> No
         if 20 <= k < 40:
             new[2] = np.nan  # point 3 not found for 20 periods
         est.update(s, new, twist, CAMERA)
+        if k == 19:
+            error_when_lost = est.depths[2] - points[2, 2]
         if k == 40:
             seen_at_return, truth = est.depths.copy(), points[2, 2]
         s = new
     assert seen_at_return is not None
-    assert abs(seen_at_return[2] - truth) / truth < 0.03
+    assert abs(seen_at_return[2] - truth) / truth < 0.035  # 0.95 m → 0.78 m closer: the estimate kept up
+    assert abs((seen_at_return[2] - truth) - error_when_lost) < 1e-3  # [m]: 5 mm off if the last period is missed
+
+
+@pytest.mark.parametrize(
+    "missed",
+    [lambda k: k == 20, lambda k: 20 <= k < 30, lambda k: k % 2 == 1 and k < 39],
+    ids=["once", "ten periods", "every other period"],
+)
+def test_a_point_seen_again_is_moved_on_for_the_period_it_came_back(missed) -> None:  # type: ignore[no-untyped-def]
+    """Started at the true depths, straight in at 5 mm a period (exact rigid motion): the filter's
+    bookkeeping alone decides the error. A point seen again after a miss has no measured motion that
+    period, and is moved on by the camera's motion like a point not seen (it was left where it was:
+    +12.6 % after flickering, +0.67 % after one miss)."""
+    import pinocchio as pin
+
+    points = np.array([[0.05, 0.02, 0.9], [-0.04, 0.03, 0.85], [0.0, -0.05, 0.95]])
+    est = DepthEstimator(points[:, 2].copy())
+    est.depths_for(3)
+    s = project(points)
+    twist = np.array([0.0, 0.0, 0.005, 0.0, 0.0, 0.0])
+    M = pin.exp6(pin.Motion(twist[:3], twist[3:]))
+    for k in range(40):
+        points = (points - M.translation) @ M.rotation
+        new = project(points)
+        if missed(k):
+            new[2] = np.nan
+        est.update(s, new, twist, CAMERA)
+        s = new
+    np.testing.assert_allclose(est.depths, points[:, 2], rtol=1e-3)
 
 
 @pytest.mark.parametrize(
