@@ -56,7 +56,10 @@ def as_float_array(
 
 
 def as_finite_float(value: float, name: str, *, units: str = "") -> float:
-    """Return ``value`` as a finite float, or raise a named error."""
+    """Return ``value`` as a finite float, or raise a named error (a bool or a string is not a number:
+    ``True`` would read as 1 and ``"0.1"`` as 0.1)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise ShapeError(f"{name}: expected a number{' in ' + units if units else ''}, got {value!r}")
     try:
         out = float(value)
     except (TypeError, ValueError) as exc:

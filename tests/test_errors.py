@@ -157,6 +157,11 @@ CATALOGUE: dict[str, BadCall] = {
     "bounds: dt < tau": BadCall(lambda: joint_step_bounds(ROBOT, HOME, dt=0.01, tau=0.02), TimingError, r"tau"),
     "bounds: dt 0": BadCall(lambda: joint_step_bounds(ROBOT, HOME, dt=0.0), TimingError, r"^dt"),
     "bounds: tau < 0": BadCall(lambda: joint_step_bounds(ROBOT, HOME, dt=0.01, tau=-1e-3), TimingError, r"^tau"),
+    # a bool or a string is not a number (True would read as 1, "0.01" as 0.01)
+    "bounds: dt True": BadCall(lambda: joint_step_bounds(ROBOT, HOME, dt=True), ShapeError, r"^dt: .*True"),
+    "bounds: dt a string": BadCall(lambda: joint_step_bounds(ROBOT, HOME, dt="0.01"), ShapeError, r"^dt: .*'0.01'"),
+    "camera: fx a string": BadCall(lambda: Camera("800", 800.0, 512.0, 384.0, 1024, 768), ShapeError, r"^fx"),
+    "qp: regularization True": BadCall(lambda: QP("daqp", regularization=True), ShapeError, r"^regularization"),
     "bounds: dt NaN": BadCall(lambda: joint_step_bounds(ROBOT, HOME, dt=float("nan")), NonFiniteError, r"^dt"),
     "bounds: q short": BadCall(lambda: joint_step_bounds(ROBOT, np.zeros(6), dt=0.01), ShapeError, r"^q"),
     "bounds: lb > ub": BadCall(lambda: Bounds([0.1, 0.0], [0.0, 0.1]), BoundsError, r"^lb, ub"),

@@ -111,13 +111,13 @@ def test_the_plan_is_the_optimum_an_independent_solver_finds(seed: int) -> None:
     np.testing.assert_allclose(ours.x[: ROBOT.n], theirs[: ROBOT.n], atol=1e-5)
 
 
-def every_stage_velocity_rows(mpc: Predictive, ctx, p) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
-    """``|dq_j| <= v_max (dt − tau)`` at every later stage j, written from the documented block rule
-    (on the later stages' slack, if the problem has one): the rows the planner keeps only at the
-    ends of blocks."""
+def every_stage_velocity_rows(mpc: Predictive, ctx, p, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """``|dq_j| <= scale v_max (dt − tau)`` at every later stage j, written from the documented block
+    rule (on the later stages' slack, if the problem has one): the rows the planner keeps only at
+    stage 1 and the ends of blocks."""
     n = ROBOT.n
     span = ctx.dt - ctx.tau
-    V = ROBOT.v_max * span
+    V = scale * ROBOT.v_max * span
     last = ctx.v_prev * span
     block = stage_blocks(mpc.horizon, mpc.moves)
     blocks = max(block) + 1
@@ -139,31 +139,70 @@ def every_stage_velocity_rows(mpc: Predictive, ctx, p) -> tuple[np.ndarray, np.n
     return np.array(G), np.array(h)
 
 
-@pytest.mark.parametrize("moves", [None, 5, 3, 1])
+@pytest.mark.parametrize("relaxed", [False, True], ids=["velocity box kept", "velocity box relaxed"])
+@pytest.mark.parametrize("moves", [None, 5, 3, 2, 1])
 @pytest.mark.parametrize("seed", range(4))
-def test_velocity_rows_at_the_ends_of_blocks_keep_every_stage(moves, seed: int) -> None:  # type: ignore[no-untyped-def]
+def test_velocity_rows_at_the_ends_of_blocks_keep_every_stage(moves, seed: int, relaxed: bool) -> None:  # type: ignore[no-untyped-def]
     # Within a block the step changes by the same move each stage: it lies between its values at
-    # the block's ends, so the plan with rows at the ends only is the plan with rows at every stage.
+    # the block's first and last stages, so the plan with rows at stage 1 and the ends of blocks is
+    # the plan with rows at every stage. Stage 1 matters when the servo's box for stage 0 reaches
+    # beyond the velocity box: the velocity limit, the lowest priority, is relaxed first (here half
+    # the velocity limits with the arm at 0.9 v_max and the acceleration box around it).
     mpc = Predictive(12, moves=moves)
-    ctx, _, rows, _ = period(seed, dt=0.01, near_limit=seed % 2 == 1)
+    ctx, _, rows, _ = period(seed, dt=0.05 if relaxed else 0.01, near_limit=seed % 2 == 1 and not relaxed)
     # The arm near full speed, so that later stages can reach the velocity limits.
     signs = np.where(np.random.default_rng(seed).random(ROBOT.n) < 0.5, -1.0, 1.0)
-    ctx = dataclasses.replace(ctx, v_prev=0.95 * ROBOT.v_max * signs)
-    bounds = bounds_from_limits(ACC, ctx)[0]
-    p = mpc.build_period(ctx, bounds, rows, limits=ACC)
+    ctx = dataclasses.replace(ctx, v_prev=(0.9 if relaxed else 0.95) * ROBOT.v_max * signs)
+    scale = 0.5 if relaxed else 1.0
+    # By descending priority, as the servo sorts them (the velocity limit last, relaxed first).
+    limits = (AccelerationLimit(), PositionLimit(braking=True), VelocityLimit(scale=scale))
+    bounds = bounds_from_limits(limits, ctx)[0]
+    if relaxed:
+        V = scale * ROBOT.v_max * (ctx.dt - ctx.tau)
+        assert ((bounds.ub > V * (1 + 1e-9)) | (bounds.lb < -V * (1 + 1e-9))).any()  # stage 0 beyond ±V
+    p = mpc.build_period(ctx, bounds, rows, limits=limits)
     if mpc.moves > 1:
         assert (np.abs(p.G).sum(axis=1) > 0).any()  # rows to test
-    G_all, h_all = every_stage_velocity_rows(mpc, ctx, p)
+    G_all, h_all = every_stage_velocity_rows(mpc, ctx, p, scale)
     ub = np.minimum(p.ub, 1e20)
-    # The planner's problem and the one with every stage's rows, both solved by quadprog.
-    ours = qpsolvers.solve_qp(p.H, p.f, p.G if p.m else None, p.h if p.m else None, lb=p.lb, ub=ub, solver="quadprog")
     G = np.vstack((p.G, G_all)) if p.m else G_all
     h = np.concatenate((p.h, h_all)) if p.m else h_all
+    # The planner's problem and the one with every stage's rows, both by quadprog; where it refuses
+    # either (a box collapsed to a point, lb = ub, when the velocity limit is relaxed), both by
+    # ProxQP at a tight tolerance.
+    ours = qpsolvers.solve_qp(p.H, p.f, p.G if p.m else None, p.h if p.m else None, lb=p.lb, ub=ub, solver="quadprog")
     theirs = qpsolvers.solve_qp(p.H, p.f, G, h, lb=p.lb, ub=ub, solver="quadprog")
+    tol = 1e-9
+    if ours is None or theirs is None:
+        tight = {"solver": "proxqp", "eps_abs": 1e-12, "eps_rel": 0.0, "max_iter": 100_000}
+        ours = qpsolvers.solve_qp(p.H, p.f, p.G if p.m else None, p.h if p.m else None, lb=p.lb, ub=ub, **tight)
+        theirs = qpsolvers.solve_qp(p.H, p.f, G, h, lb=p.lb, ub=ub, **tight)
+        tol = 1e-7
     assert ours is not None and theirs is not None
-    assert (G_all @ ours - h_all).max() <= 1e-9 * (1.0 + np.abs(h_all).max())  # every stage kept
-    assert p.objective(ours) == pytest.approx(p.objective(theirs), rel=1e-9, abs=1e-12)
-    np.testing.assert_allclose(ours[: ROBOT.n], theirs[: ROBOT.n], atol=1e-8)
+    assert (G_all @ ours - h_all).max() <= tol * (1.0 + np.abs(h_all).max())  # every stage kept
+    assert p.objective(ours) == pytest.approx(p.objective(theirs), rel=tol, abs=1e-12)
+    np.testing.assert_allclose(ours[: ROBOT.n], theirs[: ROBOT.n], atol=1e-6 if tol > 1e-9 else 1e-8)
+
+
+def test_a_joint_without_an_acceleration_limit_leaves_the_others_braking_rows() -> None:
+    # Braking rows are per joint: the wrist roll without an acceleration limit has none, and joint
+    # 4, driven at its upper limit, keeps the same rows as on the fully limited arm (it had none).
+    part = pa10()
+    a_max = part.limits.a_max.copy()
+    a_max[6] = np.inf
+    part.limits = dataclasses.replace(part.limits, a_max=a_max)
+    ctx, _, rows, _ = period(1, near_limit=True)
+    v = np.zeros(ROBOT.n)
+    v[3] = 0.9 * ROBOT.v_max[3]  # toward its upper limit, 0.01 rad away
+    counts = []
+    for robot in (ROBOT, part):
+        c = dataclasses.replace(ctx, robot=robot, v_prev=v)
+        bounds = bounds_from_limits(ACC, c)[0]
+        p = Predictive(10).build_period(c, bounds, rows, limits=ACC)
+        G = p.G[:, : p.n].reshape(p.G.shape[0], -1, ROBOT.n)
+        counts.append(int((np.abs(G[:, :, 3]).sum(axis=1) > 0).sum()))  # rows on joint 4
+    assert counts[0] > 0
+    assert counts[1] == counts[0]
 
 
 @pytest.mark.parametrize("seed", range(8))

@@ -17,7 +17,8 @@ that the acceleration limits, the constraints that bind most on a real arm, are 
 condensed problem has ``n·moves`` variables (move blocking, below; ``n N`` with one move per stage),
 a dense least-squares matrix ``(2M N, n·moves)``, and rows only where a velocity, position or braking
 limit can bind within the horizon (about half the periods of the benchmark's acceleration runs);
-velocity rows only at the stages that end a block (the step is linear in the stage within a block).
+velocity rows only at stage 1 and the stages that end a block (the step is linear in the stage
+within a block).
 The first stage carries the servo's own box (every limit, exactly, braking included) and its rows
 (the field of view); later stages carry the velocity box, the acceleration box, the position limits
 and, with braking, a linear inner bound of the viability condition ``v <= sqrt(2 a d)`` (the chord
@@ -216,13 +217,19 @@ class _Structure:
         starts = np.array([np.flatnonzero(block == b)[0] for b in range(self.blocks)])
         shift = block[np.minimum(starts + 1, N - 1)]  # block b's value next period: old block
         self.shift = np.where(shift >= 0, shift, np.arange(self.blocks))  # a held stage: keep its own
-        # The later stages that end a block. Within a block the step changes by the same u_b each
-        # stage, so each joint's step is linear in j there and lies between its values at the block's
-        # two ends (the first is the last block's end, or stage 0, in the servo's box): velocity rows
-        # at the ends alone keep every stage. Held stages (one move) repeat stage 0's step: none.
+        # The later stages whose velocity rows keep every later stage: stage 1 and the stages that
+        # end a block. Within a block the step changes by the same u_b each stage, so each joint's
+        # step is linear in j there and lies between its values at the block's first and last
+        # stages; a block's first stage lies between the last block's end and its own end, except
+        # in the first later block, which starts from stage 0, in the servo's box (which may reach
+        # beyond ±V: the velocity limit has the lowest priority and is relaxed first), hence stage 1.
+        # Held stages (one move) repeat stage 0's step: stage 1's rows are theirs.
         ends = np.ones(N, dtype=bool)
         ends[:-1] = block[1:] != block[:-1]
-        self.ends = np.flatnonzero(ends[1:] & (block[1:] >= 0)) + 1
+        later = ends[1:] & (block[1:] >= 0)
+        if N > 1:
+            later[0] = True
+        self.ends = np.flatnonzero(later) + 1
 
 
 class Predictive(CheckedSolver):
@@ -873,7 +880,12 @@ class Predictive(CheckedSolver):
             with np.errstate(invalid="ignore"):
                 self._grow = np.where(stages == 0.0, 0.0, stages * A)  # 0 · inf is 0 here
         a_max = robot.a_max
-        slope = 2.0 * a_max if math.isfinite(a_max.sum()) else None  # 2 a_max [rad/s²]
+        finite = np.isfinite(a_max)
+        slope: FloatArray | None = 2.0 * a_max  # 2 a_max [rad/s²]
+        if not finite.all():
+            # NaN where a joint has no acceleration limit: it gets no braking rows (NaN compares
+            # false), the others keep theirs; None when no joint has one.
+            slope = np.where(finite, 2.0 * a_max, math.nan) if finite.any() else None
         self._braking_slope = slope
         self._timing = (key, out, (joint, velocity, accel))
         return out
@@ -906,7 +918,8 @@ class Predictive(CheckedSolver):
         position: Any,
     ) -> tuple[FloatArray, FloatArray] | None:
         """The later stages' velocity, position and braking rows ``(G, h)``, only where a stage can
-        reach them (None: nowhere); velocity rows only at the ends of blocks (`_Structure.ends`).
+        reach them (None: nowhere); velocity rows only at stage 1 and the ends of blocks
+        (`_Structure.ends`).
 
         Both directions are handled at once: index 0 of the leading axis is motion toward ``+``
         (the upper limits), index 1 toward ``−``, each as a non-negative distance.
@@ -932,8 +945,8 @@ class Predictive(CheckedSolver):
             hs.append(h)
 
         if velocity is not None:
-            # Velocity: |dq_j| <= V at the stages that end a block (which keeps the stages between,
-            # see `_Structure.ends`), where the stage can reach it (a block's end reaches farthest).
+            # Velocity: |dq_j| <= V at stage 1 and the stages that end a block (which keeps the stages
+            # between, see `_Structure.ends`), where the stage can reach it.
             ends = st.ends
             side, s, k = np.nonzero(step[:, ends] > V)
             if s.size:
@@ -972,8 +985,8 @@ class Predictive(CheckedSolver):
     ) -> None:
         """Position and braking rows of the later stages; ``step`` ``(2, N, n)`` is how far each
         stage's step can go toward each side, within the velocity box; ``slope`` is ``2 a_max``
-        (None where an acceleration limit is infinite: no braking rows); ``below`` and ``above`` the
-        distances to the limits [rad]."""
+        (NaN for a joint without an acceleration limit: no braking rows for it; None when no joint has
+        one); ``below`` and ``above`` the distances to the limits [rad]."""
         margin = np.empty((2, p.shape[0]))  # the distance to the limit on each side
         margin[0] = above
         margin[1] = below
@@ -983,7 +996,11 @@ class Predictive(CheckedSolver):
             # The chord slope κ of v <= sqrt(2 a d) through the nearest the horizon gets to the limit.
             kappa = np.sqrt(slope / np.maximum(margin + np.maximum(reach[::-1], 0.0), 1e-9)) * span
             # The fastest a stage goes toward a limit, against κ × the nearest it gets: nothing binds?
-            if (step[:, -1] <= kappa * (margin - reach)).all():
+            clear = step[:, -1] <= kappa * (margin - reach)
+            if not clear.all() and math.isnan(slope.sum()):
+                # A joint without an acceleration limit (κ NaN) has no braking row: only its position.
+                clear |= np.isnan(slope) & (reach <= margin)
+            if clear.all():
                 return
             finite = math.isfinite(margin.sum())
             with np.errstate(invalid="ignore") if not finite else _NO_CONTEXT:
