@@ -26,6 +26,19 @@ sampled loop of qpservo's simulation *for any* ``τ < ΔT``: there the commanded
 step is completed inside the period (in ``ΔT − τ``), so nothing is carried
 over to the next period.  Compare that simulation with ``tau=0``.
 
+**Which arm this is.**  The servo's step ``dq`` is made for ``ΔT − τ``.  How an
+arm's velocity interface executes it decides the loop:
+
+- a timed command, ``dq/(ΔT − τ)`` for ``ΔT − τ`` and then a stop, completes the
+  step in its period: the ``δ = 0`` loop, at any ``τ`` (qpservo's simulation);
+- ``dq/ΔT`` held until the next command moves ``dq`` a time ``τ`` late: the loop
+  above with ``δ = τ/ΔT`` (velocities then stay within ``(1 − δ)`` of the box's);
+- ``dq/(ΔT − τ)`` held until the next command moves ``dq/(1 − δ)`` per command:
+  the loop above with the gain ``λ/(1 − δ)``, so without a target-motion
+  estimate it is stable for ``λ < (1 − δ)·λ_max(δ)``; with one, the servo also
+  misreads its own motion by that factor, which this module does not model.
+  Each step then overshoots the box it was chosen in by ``δ/(1 − δ)``.
+
 **Transfer function** (from ``w`` to ``e``)::
 
     H(z) = z² / (z² − (1 − λ + λδ)·z + λδ)          (δ > 0)
@@ -570,7 +583,10 @@ class TrackingPrediction(NamedTuple):
 
 def _motion(w: ArrayLike) -> FloatArray:
     """``w`` checked: (N,) or (N, m) finite px per period, N >= 1."""
-    shape: tuple[None, ...] = (None,) if _ndim(w, "w") == 1 else (None, None)
+    ndim = _ndim(w, "w")
+    if ndim not in (1, 2):
+        raise ShapeError(f"w: expected (N,) or (N, m) image motions [px per period], got {ndim} dimensions")
+    shape: tuple[None, ...] = (None,) if ndim == 1 else (None, None)
     motion = as_float_array(w, "w", shape, units="px per period")
     if motion.shape[0] == 0:
         raise ShapeError("w: expected at least one period of motion, got shape (0, ...)")
@@ -606,7 +622,9 @@ def predicted_tracking_error(w: ArrayLike, gain: float, dt: float, *, tau: float
     Raises
     ------
     ShapeError
-        If ``w`` is not 1-D or 2-D, or is empty, or ``gain <= 0``.
+        If ``w`` is not 1-D or 2-D, or is empty.
+    RangeError
+        If ``gain <= 0``.
     NonFiniteError
         If ``w`` or a scalar argument holds NaN or inf.
     TimingError
@@ -1277,7 +1295,8 @@ def predicted_feedforward_error(
     TrackingPrediction
         ``t`` (N,) [s]; ``e`` shaped like ``w`` [px]; ``e_ss`` shaped like ``w`` [px]: the
         quasi-static ramp error ``(α/β)·(w[k] − w[k−1])/λ`` of `feedforward_steady_state_error`
-        (0 at ``k = 0``), NaN if the loop is unstable.
+        (0 at ``k = 0`` and ``k = 1``: ``w[0]`` is an initial error, not a motion), NaN if the loop
+        is unstable.
 
     Raises
     ------
@@ -1307,5 +1326,6 @@ def predicted_feedforward_error(
         e[k] = e_k
         e_prev, u2, u1 = e_k, u1, lam * e_k + v
     change = np.diff(motion, axis=0, prepend=motion[:1])
+    change[:2] = 0.0  # w[0] is an initial error: the first change of motion is w[2] − w[1]
     t = period * np.arange(n, dtype=np.float64)
     return TrackingPrediction(t=t, e=e.reshape(motion.shape), e_ss=_ramp_factor(loop) * change)

@@ -522,3 +522,18 @@ def test_ragged_and_non_whole_inputs_are_named() -> None:
             an.stable_gain_table(num=bad)
     with pytest.raises(NonFiniteError, match="dt"):
         an.feedforward_steady_state_error(1.0, 1.0, 4e299)
+
+
+def test_the_ramp_error_of_a_constant_motion_is_zero_from_the_start() -> None:
+    # w[0] is an initial error, not a motion: the first change of motion is w[2] − w[1] (it read
+    # w[1] − w[0] and gave −18 px at k = 1 for a 10 px initial error and a constant 1 px/period).
+    w = np.r_[10.0, np.ones(5)]
+    for estimator in ("finite_difference", "kalman"):
+        pred = an.predicted_feedforward_error(w, 0.5, 1.0, estimator=estimator)
+        np.testing.assert_array_equal(pred.e_ss, np.zeros(6))
+
+
+@pytest.mark.parametrize("w", [np.zeros((2, 2, 2)), 3.0])
+def test_a_motion_of_the_wrong_dimensions_says_which_are_allowed(w) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(ShapeError, match=r"^w: expected \(N,\) or \(N, m\)"):
+        an.predicted_tracking_error(w, 1.0, 1.0)
