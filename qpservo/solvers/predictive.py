@@ -284,7 +284,9 @@ class Predictive(CheckedSolver):
     Limits the planner knows (`VelocityLimit`, `AccelerationLimit`, `PositionLimit`,
     `FieldOfView`) shape every stage; any other limit (`JointDamper`, a limit of the user's) binds
     the first stage, the one applied, through the servo's box. The applied step is always inside
-    the servo's box, whatever the backend returns.
+    the servo's box, whatever the backend returns. Without an `AccelerationLimit`, each later move
+    is kept within ``±2 v_max (dt − tau)`` (a hard box: the most a step inside the velocity box can
+    change from one stage to the next), since the later stages' velocity rows are soft.
     """
 
     def __init__(
@@ -851,8 +853,9 @@ class Predictive(CheckedSolver):
     def _period_limits(
         self, robot: Any, dt: float, span: float, velocity: Any, accel: Any, n: int
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """The velocity box ``V`` and acceleration box ``A`` of a stage [rad], and the moves' box
-        ``(B n,)`` for the later stages (stage 0's part to be set), cached for the period's timing."""
+        """The velocity box ``V`` and acceleration box ``A`` of a stage [rad] (``A = 2V`` without an
+        acceleration limit), and the moves' box ``(B n,)`` for the later stages (stage 0's part to be
+        set), cached for the period's timing."""
         # Keyed on what can change: the robot's limits and each limit's scale, and the period's
         # timing. The ids are of objects the cache holds (``refs``), so no other object can take them.
         joint = robot.limits
