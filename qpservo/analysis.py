@@ -518,13 +518,30 @@ def steady_state_error(
     e_ss : ndarray
         The steady-state error [px], shaped like ``image_speed``; NaN everywhere if the loop is not
         asymptotically stable (``λ >= λ_max(τ/ΔT)``), which has no steady state.
+
+    Raises
+    ------
+    NonFiniteError
+        If an argument is NaN or inf, or the speed per period or the error is beyond float range.
     """
     lam = _check_gain(gain)
     period, latency = _check_timing(dt, tau)
     w = _per_period(image_speed, "image_speed", units, ("px/s", "px/period"), period)
     if not _is_stable(lam, latency / period):
         return np.full_like(w, np.nan)
-    return w / lam
+    return _finite_error(_divided(w, lam), "gain")
+
+
+def _divided(x: FloatArray, by: float) -> FloatArray:
+    with np.errstate(over="ignore"):
+        return np.asarray(x / by)
+
+
+def _finite_error(e: FloatArray, name: str) -> FloatArray:
+    """``e``, or a `NonFiniteError` naming ``name`` if a finite input took it beyond float range."""
+    if not np.isfinite(e).all():
+        raise NonFiniteError(f"{name}: the steady-state error it gives is beyond float range (a gain too small?)")
+    return e
 
 
 def _whole_number(value: object, name: str, what: str) -> int:
@@ -556,7 +573,11 @@ def _per_period(value: ArrayLike, name: str, units: str, choices: tuple[str, str
             factor = period ** (1 + choices[0].count("²"))
         except OverflowError as exc:
             raise NonFiniteError(f"dt: a period of {period} s takes {name} [{units}] beyond float range") from exc
-        return np.asarray(arr * factor)
+        with np.errstate(over="ignore"):
+            out = np.asarray(arr * factor)
+        if not np.isfinite(out).all():
+            raise NonFiniteError(f"{name}: {name} [{units}] times a period of {period} s is beyond float range")
+        return out
     if units == choices[1]:
         return arr
     raise RangeError(f"units: expected {choices[0]!r} or {choices[1]!r}, got {units!r}")
@@ -828,6 +849,11 @@ def kalman_gains(
         index = q / r
         if index == math.inf:  # q/r beyond float range: the limit
             return EstimatorGains(1.0, 2.0)
+        if index == 0.0:
+            raise RangeError(
+                f"process_noise, measurement_noise: q/r = {q:g}/{r:g} underflows to 0, gains α = β = 0 "
+                "(a filter that never corrects its estimate)"
+            )
         root = math.sqrt(index) * math.sqrt(index + 8.0)
         den = index + 4.0 + root
         return EstimatorGains(2.0 * root / den, 4.0 * index / den)
@@ -1237,7 +1263,12 @@ def feedforward_steady_state_error(
     """
     loop, period = _loop(gain, dt, tau, estimator)
     a = _per_period(image_acceleration, "image_acceleration", units, ("px/s²", "px/period²"), period)
-    return np.asarray(_ramp_factor(loop) * a)
+    factor = _ramp_factor(loop)
+    if math.isnan(factor):  # an unstable loop: no steady state
+        return np.full_like(a, np.nan)
+    with np.errstate(over="ignore"):
+        e = np.asarray(factor * a)
+    return _finite_error(e, "gain")
 
 
 def _ramp_factor(loop: _Loop) -> float:

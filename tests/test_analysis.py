@@ -537,3 +537,26 @@ def test_the_ramp_error_of_a_constant_motion_is_zero_from_the_start() -> None:
 def test_a_motion_of_the_wrong_dimensions_says_which_are_allowed(w) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ShapeError, match=r"^w: expected \(N,\) or \(N, m\)"):
         an.predicted_tracking_error(w, 1.0, 1.0)
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: an.steady_state_error(1e308, 1.0, 10.0),  # px/s × 10 s
+        lambda: an.steady_state_error(1.0, 1e-320, 1.0, units="px/period"),
+        lambda: an.feedforward_steady_state_error(1.0, 1e-320, 1.0, units="px/period²"),
+    ],
+    ids=["speed per period", "error, steady", "error, ramp"],
+)
+def test_a_figure_beyond_float_range_is_a_named_error_not_inf(call) -> None:  # type: ignore[no-untyped-def]
+    # It returned inf with a RuntimeWarning (an error under this suite's warning filter).
+    with pytest.raises(NonFiniteError, match=r"^(image_speed|gain)"):
+        call()
+
+
+def test_kalman_gains_of_a_vanishing_noise_ratio_are_refused() -> None:
+    # q/r = 1e-600 underflows to 0: α = β = 0, a filter that never corrects its estimate.
+    with pytest.raises(RangeError, match="process_noise, measurement_noise"):
+        an.kalman_gains(1e-300, 1e300)
+    alpha, beta = an.kalman_gains(1e-150, 1e150)  # q/r = 1e-300, still a (very slow) filter
+    assert 0.0 < beta < alpha < 1e-100
