@@ -529,18 +529,25 @@ def steady_state_error(
     w = _per_period(image_speed, "image_speed", units, ("px/s", "px/period"), period)
     if not _is_stable(lam, latency / period):
         return np.full_like(w, np.nan)
-    return _finite_error(_divided(w, lam), "gain")
-
-
-def _divided(x: FloatArray, by: float) -> FloatArray:
     with np.errstate(over="ignore"):
-        return np.asarray(x / by)
+        e = np.asarray(w / lam)
+    return _finite_error(e, "image_speed, gain")
 
 
-def _finite_error(e: FloatArray, name: str) -> FloatArray:
-    """``e``, or a `NonFiniteError` naming ``name`` if a finite input took it beyond float range."""
+def _scaled(factor: float, x: FloatArray, names: str) -> FloatArray:
+    """``factor · x`` for a finite ``x`` (0 where ``x`` is 0, even for an infinite factor), or a
+    `NonFiniteError` naming ``names`` if it leaves float range."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = np.where(x == 0.0, 0.0, factor * x)
+    return _finite_error(np.asarray(out, dtype=np.float64), names)
+
+
+def _finite_error(e: FloatArray, names: str) -> FloatArray:
+    """``e``, or a `NonFiniteError` naming ``names`` if finite inputs took it beyond float range."""
     if not np.isfinite(e).all():
-        raise NonFiniteError(f"{name}: the steady-state error it gives is beyond float range (a gain too small?)")
+        raise NonFiniteError(
+            f"{names}: the error they give is beyond float range (a motion too large or a gain too small)"
+        )
     return e
 
 
@@ -839,21 +846,21 @@ def kalman_gains(
     Raises
     ------
     RangeError
-        If a noise is not > 0, or ``method`` is unknown.
+        If a noise is not > 0, their ratio ``q/r`` underflows to 0, or ``method`` is unknown.
     NonFiniteError
         If a noise is NaN or inf.
     """
     q = positive_float(process_noise, "process_noise", what="a standard deviation", units="px/period²")
     r = positive_float(measurement_noise, "measurement_noise", what="a standard deviation", units="px")
+    index = q / r
+    if index == 0.0:
+        raise RangeError(
+            f"process_noise, measurement_noise: q/r = {q:g}/{r:g} underflows to 0, gains α = β = 0 "
+            "(a filter that never corrects its estimate)"
+        )
     if method == "closed":
-        index = q / r
         if index == math.inf:  # q/r beyond float range: the limit
             return EstimatorGains(1.0, 2.0)
-        if index == 0.0:
-            raise RangeError(
-                f"process_noise, measurement_noise: q/r = {q:g}/{r:g} underflows to 0, gains α = β = 0 "
-                "(a filter that never corrects its estimate)"
-            )
         root = math.sqrt(index) * math.sqrt(index + 8.0)
         den = index + 4.0 + root
         return EstimatorGains(2.0 * root / den, 4.0 * index / den)
@@ -1266,9 +1273,7 @@ def feedforward_steady_state_error(
     factor = _ramp_factor(loop)
     if math.isnan(factor):  # an unstable loop: no steady state
         return np.full_like(a, np.nan)
-    with np.errstate(over="ignore"):
-        e = np.asarray(factor * a)
-    return _finite_error(e, "gain")
+    return _scaled(factor, a, "image_acceleration, gain")
 
 
 def _ramp_factor(loop: _Loop) -> float:
@@ -1359,4 +1364,6 @@ def predicted_feedforward_error(
     change = np.diff(motion, axis=0, prepend=motion[:1])
     change[:2] = 0.0  # w[0] is an initial error: the first change of motion is w[2] − w[1]
     t = period * np.arange(n, dtype=np.float64)
-    return TrackingPrediction(t=t, e=e.reshape(motion.shape), e_ss=_ramp_factor(loop) * change)
+    factor = _ramp_factor(loop)
+    e_ss = np.full_like(change, np.nan) if math.isnan(factor) else _scaled(factor, change, "w, gain")
+    return TrackingPrediction(t=t, e=e.reshape(motion.shape), e_ss=e_ss)

@@ -550,7 +550,7 @@ def test_a_motion_of_the_wrong_dimensions_says_which_are_allowed(w) -> None:  # 
 )
 def test_a_figure_beyond_float_range_is_a_named_error_not_inf(call) -> None:  # type: ignore[no-untyped-def]
     # It returned inf with a RuntimeWarning (an error under this suite's warning filter).
-    with pytest.raises(NonFiniteError, match=r"^(image_speed|gain)"):
+    with pytest.raises(NonFiniteError, match=r"^(image_speed|image_acceleration)(, gain)?: "):
         call()
 
 
@@ -558,5 +558,14 @@ def test_kalman_gains_of_a_vanishing_noise_ratio_are_refused() -> None:
     # q/r = 1e-600 underflows to 0: α = β = 0, a filter that never corrects its estimate.
     with pytest.raises(RangeError, match="process_noise, measurement_noise"):
         an.kalman_gains(1e-300, 1e300)
+    with pytest.raises(RangeError, match="process_noise, measurement_noise"):
+        an.kalman_gains(1e-300, 1e300, method="riccati")
     alpha, beta = an.kalman_gains(1e-150, 1e150)  # q/r = 1e-300, still a (very slow) filter
     assert 0.0 < beta < alpha < 1e-100
+
+
+def test_a_zero_motion_has_zero_error_at_any_stable_gain() -> None:
+    # 0 × an infinite ramp factor (a gain of 1e-320) is 0 here, not NaN with a RuntimeWarning.
+    assert an.feedforward_steady_state_error(0.0, 1e-320, 1.0, units="px/period²") == 0.0
+    assert an.steady_state_error(0.0, 1e-320, 1.0, units="px/period") == 0.0
+    np.testing.assert_array_equal(an.predicted_feedforward_error(np.r_[10.0, np.ones(5)], 1e-320, 1.0).e_ss, 0.0)

@@ -393,8 +393,12 @@ def _camera_view(robot, q, pts):  # type: ignore[no-untyped-def]
     return pa10_camera().project(p)[0], p[:, 2]
 
 
-@pytest.mark.parametrize("acceleration", [False, True], ids=["velocity limits", "acceleration limits"])
-@pytest.mark.parametrize("lose", ["brake", "nan pixels"])
+@pytest.mark.parametrize(
+    ("lose", "acceleration"),
+    # Not a hold under acceleration limits: the arm then restarts from rest, and the two paths differ
+    # by more than the bookkeeping this test is about.
+    [("brake", False), ("brake", True), ("nan pixels", False), ("nan pixels", True), ("hold", False)],
+)
 def test_a_lost_period_keeps_the_cameras_motion_in_the_depth_estimate(lose: str, acceleration: bool) -> None:
     """A still marker, the target spread 1.6 × so that the servo closes in: with a period lost, the
     depth estimate still gets all of the camera's motion (the last step's and the braking step's).
@@ -426,6 +430,9 @@ def test_a_lost_period_keeps_the_cameras_motion_in_the_depth_estimate(lose: str,
             uv, z = _camera_view(robot, q, pts)
             if k not in lost:
                 out = servo.step(q, uv, dt=0.05)
+            elif lose == "hold":
+                servo.hold()  # no command went out: the arm stands still this period
+                continue
             elif lose == "brake":
                 out = servo.brake(q, dt=0.05)
             else:

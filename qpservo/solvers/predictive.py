@@ -285,8 +285,9 @@ class Predictive(CheckedSolver):
     `FieldOfView`) shape every stage; any other limit (`JointDamper`, a limit of the user's) binds
     the first stage, the one applied, through the servo's box. The applied step is always inside
     the servo's box, whatever the backend returns. Without an `AccelerationLimit`, each later move
-    is kept within ``±2 v_max (dt − tau)`` (a hard box: the most a step inside the velocity box can
-    change from one stage to the next), since the later stages' velocity rows are soft.
+    is kept within ``±2 · scale · v_max (dt − tau)`` of the `VelocityLimit` (a hard box: the most a
+    step inside the velocity box can change from one stage to the next), since the later stages'
+    velocity rows are soft; without either, the moves have no box.
     """
 
     def __init__(
