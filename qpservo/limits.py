@@ -595,10 +595,10 @@ class PositionLimit(Limit):
             or reach[4] != self.deceleration
         ):
             cap = limits.v_max + limits.a_max * dt
-            with np.errstate(invalid="ignore"):  # inf / inf for a joint without an acceleration limit
+            # inf / inf (NaN) for a joint without an acceleration limit: it compares false below, so
+            # that joint never asks for the braking bound (it stops at once).
+            with np.errstate(invalid="ignore"):
                 far = cap * span + cap * cap / (2.0 * self.deceleration * limits.a_max)
-            # Such a joint stops at once: its position box is its braking bound, never far from it.
-            far = np.where(np.isfinite(limits.a_max), far, 0.0)
             reach = self._reach = (
                 dt,
                 span,
